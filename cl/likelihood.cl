@@ -65,7 +65,7 @@
  * so that SLOT_CLASS(q) folds at compile time. */
 #define SLOT(q)                                  \
     if ((q) < NPARTS) {                          \
-        const float16 T = xf[p * NPARTS + (q)];  \
+        const float16 T = PART_XF(q);            \
         const float16 S = shape[q];              \
         FOR_BLOCK(UPD_##q)                       \
     }
@@ -80,30 +80,11 @@
 #define UPD_7(b) c##b = part_update(x##b, y##b, z##b, c##b, T, S, SLOT_CLASS(7));
 #define UPD_8(b) c##b = part_update(x##b, y##b, z##b, c##b, T, S, SLOT_CLASS(8));
 
-__kernel void point_cost_sums(__global const floatV *restrict pts, __global const float16 *restrict xf,
-                              __global const float16 *restrict shape, __global float *restrict out,
-                              const int m, const int m_pad, const int nvec)
+/* The sum over the VEC lanes of a vector. */
+static inline float lane_sum(const floatV acc)
 {
-    __global const floatV *restrict px = pts;
-    __global const floatV *restrict py = pts + nvec;
-    __global const floatV *restrict pz = pts + 2 * nvec;
-    __global const floatV *restrict base = pts + 3 * nvec;
-    const int c = get_global_id(0);
-    const int p = get_global_id(1);
-    if (p >= m)
-        return;
-    const int v0 = c * CHUNK_VECS;
-    const int v1 = (v0 + CHUNK_VECS < nvec) ? v0 + CHUNK_VECS : nvec;
-    floatV acc = (floatV)(0.0f);
-    for (int v = v0; v < v1; v += BLOCK) {
-        FOR_BLOCK(DECL)
-        FOR_BLOCK(LOAD)
-        /* parts in the outer loop (compile-time count): eq. (9) keeps the smallest d^2 */
-        SLOT(0) SLOT(1) SLOT(2) SLOT(3) SLOT(4) SLOT(5) SLOT(6) SLOT(7) SLOT(8)
-        FOR_BLOCK(SUM)
-    }
 #if VEC == 1
-    out[c * m_pad + p] = acc;
+    return acc;
 #else
 #if VEC == 16
     const float8 h8 = acc.lo + acc.hi;
@@ -120,6 +101,99 @@ __kernel void point_cost_sums(__global const floatV *restrict pts, __global cons
 #else
     const float2 h2 = acc;
 #endif
-    out[c * m_pad + p] = h2.x + h2.y;
+    return h2.x + h2.y;
 #endif
 }
+
+/* The chunk's points against the NPARTS slots, PART_XF(q) giving slot q's transform. */
+#define CHUNK_SUM(out_index)                                                        \
+    const int v0 = c * CHUNK_VECS;                                                  \
+    const int v1 = (v0 + CHUNK_VECS < nvec) ? v0 + CHUNK_VECS : nvec;               \
+    floatV acc = (floatV)(0.0f);                                                    \
+    for (int v = v0; v < v1; v += BLOCK) {                                          \
+        FOR_BLOCK(DECL)                                                             \
+        FOR_BLOCK(LOAD)                                                             \
+        /* parts in the outer loop (compile-time count): eq. (9) keeps the smallest d^2 */ \
+        SLOT(0) SLOT(1) SLOT(2) SLOT(3) SLOT(4) SLOT(5) SLOT(6) SLOT(7) SLOT(8)     \
+        FOR_BLOCK(SUM)                                                              \
+    }                                                                               \
+    out[out_index] = lane_sum(acc);
+
+#define PART_XF(q) xf[p * NPARTS + (q)]
+__kernel void point_cost_sums(__global const floatV *restrict pts, __global const float16 *restrict xf,
+                              __global const float16 *restrict shape, __global float *restrict out,
+                              const int m, const int m_pad, const int nvec)
+{
+    __global const floatV *restrict px = pts;
+    __global const floatV *restrict py = pts + nvec;
+    __global const floatV *restrict pz = pts + 2 * nvec;
+    __global const floatV *restrict base = pts + 3 * nvec;
+    const int c = get_global_id(0);
+    const int p = get_global_id(1);
+    if (p >= m)
+        return;
+    CHUNK_SUM(c * m_pad + p)
+}
+#undef PART_XF
+
+#if NPARTS <= 2
+/* limb_cost_sums: the same sums for one limb partition (its upper part, and the lower part
+ * when NPARTS == 2), with M_q(x_p) built here from the particle's four limb angles instead
+ * of read from the host: the torso is fixed while a limb is annealed, so only the angles
+ * change from particle to particle. The same chain as mdcad.model.kinematics
+ * (limb_world_to_part): upper part -> world U = R_t Ry(-flex) Rx(s abd) R0 Rz(s twist),
+ * lower part U Ry(e * bend) at the middle joint root + l_up U e_z; M_q = its inverse.
+ *
+ * ang: float4s; ang[0..2] = (row i of R_t, root_i - o_i) (the root joint relative to the
+ * frame origin o), ang[3] = (s, e, l_up, 0) with s the side (-1 right, +1 left) and e the
+ * hinge sign (+1 elbow, -1 knee); ang[4 + p] = the angles of particle p (flex, abd, twist,
+ * bend), radians. */
+#define PART_XF(q) ((q) == 0 ? T0 : T1)
+__kernel void limb_cost_sums(__global const floatV *restrict pts, __global const float4 *restrict ang,
+                             __global const float16 *restrict shape, __global float *restrict out,
+                             const int m, const int m_pad, const int nvec)
+{
+    __global const floatV *restrict px = pts;
+    __global const floatV *restrict py = pts + nvec;
+    __global const floatV *restrict pz = pts + 2 * nvec;
+    __global const floatV *restrict base = pts + 3 * nvec;
+    const int c = get_global_id(0);
+    const int p = get_global_id(1);
+    if (p >= m)
+        return;
+    const float4 r0 = ang[0], r1 = ang[1], r2 = ang[2], lc = ang[3], a = ang[4 + p];
+    const float s = lc.x;
+    const float cb = cos(a.x), sb = -sin(a.x);
+    const float cg = cos(s * a.y), sg = sin(s * a.y);
+    const float cd = cos(s * a.z), sd = sin(s * a.z);
+    /* columns of Ry(-flex) Rx(s abd) R0, then of L = that Rz(s twist) */
+    const float3 B0 = (float3)(cb, 0.0f, -sb);
+    const float3 B1 = (float3)(-sb * sg, -cg, -cb * sg);
+    const float3 B2 = (float3)(-sb * cg, sg, -cb * cg);
+    const float3 L0 = B0 * cd + B1 * sd, L1 = B1 * cd - B0 * sd, L2 = B2;
+    /* columns of U = R_t L */
+#define RT_TIMES(v) (float3)(r0.x * (v).x + r0.y * (v).y + r0.z * (v).z, \
+                             r1.x * (v).x + r1.y * (v).y + r1.z * (v).z, \
+                             r2.x * (v).x + r2.y * (v).y + r2.z * (v).z)
+    const float3 U0 = RT_TIMES(L0), U1 = RT_TIMES(L1), U2 = RT_TIMES(L2);
+#undef RT_TIMES
+    const float3 root = (float3)(r0.w, r1.w, r2.w);
+#define DOT3(u, v) ((u).x * (v).x + (u).y * (v).y + (u).z * (v).z)
+    /* M = [U^T, -U^T root]: its rows are U's columns */
+    const float16 T0 = (float16)(U0, -DOT3(U0, root), U1, -DOT3(U1, root), U2, -DOT3(U2, root),
+                                 0.0f, 0.0f, 0.0f, 0.0f);
+#if NPARTS == 2
+    const float e = lc.y * a.w;
+    const float ce = cos(e), se = sin(e);
+    const float3 D0 = U0 * ce - U2 * se, D2 = U0 * se + U2 * ce;
+    const float3 mid = root + U2 * lc.z;
+    const float16 T1 = (float16)(D0, -DOT3(D0, mid), U1, -DOT3(U1, mid), D2, -DOT3(D2, mid),
+                                 0.0f, 0.0f, 0.0f, 0.0f);
+#else
+    const float16 T1 = T0;
+#endif
+#undef DOT3
+    CHUNK_SUM(c * m_pad + p)
+}
+#undef PART_XF
+#endif

@@ -373,12 +373,25 @@ class CountingLikelihood:
         self.evaluations += int(len(world_to_part)) * self._sizes.get(id(ctx), self._n) * len(tuple(parts))
         return out
 
+    def evaluate_limb(self, ctx, name, R_t, root, angles, dims, k=2) -> np.ndarray:
+        inner = getattr(self.inner, "evaluate_limb", None)
+        if inner is None:
+            from mdcad.model.kinematics import PARTITION_PARTS, limb_world_to_part
+
+            return self.evaluate(ctx, limb_world_to_part(name, R_t, root, angles, dims, k),
+                                 PARTITION_PARTS[name][:k])  # fmt: skip
+        out = inner(ctx, name, R_t, root, angles, dims, k)
+        self.calls += 1
+        self.evaluations += int(len(angles)) * self._sizes.get(id(ctx), self._n) * int(k)
+        return out
+
 
 @dataclass
 class _Call:
     prepare: int  # index into CapturingLikelihood.prepared
     world_to_part: np.ndarray  # (m, k, 4, 4)
     parts: tuple[int, ...]
+    limb: tuple | None = None  # evaluate_limb's (name, R_t, root, angles, dims, k)
 
 
 @dataclass
@@ -424,6 +437,19 @@ class CapturingLikelihood(CountingLikelihood):
                     self._ctx_ids[id(ctx)], np.array(world_to_part, copy=True), tuple(int(q) for q in parts)
                 )
             )
+        return out
+
+    def evaluate_limb(self, ctx, name, R_t, root, angles, dims, k=2) -> np.ndarray:
+        if getattr(self.inner, "evaluate_limb", None) is None:
+            return super().evaluate_limb(ctx, name, R_t, root, angles, dims, k)
+        out = super().evaluate_limb(ctx, name, R_t, root, angles, dims, k)
+        if self.armed and id(ctx) in self._ctx_ids:
+            from mdcad.model.kinematics import PARTITION_PARTS, limb_world_to_part
+
+            limb = (name, np.array(R_t, copy=True), np.array(root, copy=True), np.array(angles, copy=True),
+                    dims, int(k))  # fmt: skip
+            self.calls_seen.append(_Call(self._ctx_ids[id(ctx)], limb_world_to_part(*limb),
+                                         tuple(PARTITION_PARTS[name][:k]), limb))  # fmt: skip
         return out
 
 
@@ -666,11 +692,15 @@ def compare_likelihoods(
     for call in cap.calls_seen:
         W, parts = call.world_to_part, call.parts
         c_cl = ctx_cl[call.prepare]
-        got = cl.evaluate(c_cl, W, parts)  # warm-up (program build on first use)
+        def run_cl(c_cl=c_cl, W=W, parts=parts, limb=call.limb):
+            # the call as the tracker made it: limb partitions build their transforms on the device
+            return cl.evaluate(c_cl, W, parts) if limb is None else cl.evaluate_limb(c_cl, *limb)
+
+        got = run_cl()  # warm-up (program build on first use)
         wall = []
         for _ in range(max(1, repeats)):
             t0 = time.perf_counter()
-            cl.evaluate(c_cl, W, parts)
+            run_cl()
             wall.append(time.perf_counter() - t0)
         p = cap.prepared[call.prepare]
         s = n_points if p.index is None else len(p.index)

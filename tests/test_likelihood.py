@@ -222,6 +222,65 @@ def test_other_launch_shapes(device, tuning):
     np.testing.assert_allclose(cost[labels == want_l], want_c[labels == want_l], atol=1e-5)
 
 
+# ---------------------------------------------------------------- limb partitions (transforms on the device)
+
+
+def _limb_problem(rng, name, m, n):
+    """A torso pose, ``(n, 3)`` points around the body and ``(m, 4)`` limb angles across the limits."""
+    from mdcad.model.kinematics import LOWER, PARTITIONS, limb_root, torso_frame
+
+    x = rest_pose(position=(0.4, -0.3, 0.95), yaw=0.7)
+    x[4], x[5] = 0.15, -0.1
+    R, pelvis = torso_frame(x[None, 0:6])
+    root = limb_root(name, R, pelvis, DIMS)[0]
+    dof = list(PARTITIONS[name])
+    angles = rng.uniform(LOWER[dof], np.minimum(LOWER[dof] + 2.5, np.pi), size=(m, 4))
+    centre = np.array([0.4, -0.3, 0.9])
+    points = (centre + rng.normal(size=(n, 3)) * [0.35, 0.35, 0.5]).astype(np.float32)
+    return R[0], root, angles, points
+
+
+@pytest.mark.parametrize("name", ["rarm", "larm", "rleg", "lleg"])
+@pytest.mark.parametrize("k", [1, 2])
+def test_limb_transforms_on_the_device_match_the_reference(lik, name, k):
+    """``evaluate_limb`` (M_q built in the kernel from the angles) = the reference on
+    ``limb_world_to_part``'s transforms, within the same tolerance, on a subset with base costs."""
+    from mdcad.model.kinematics import limb_world_to_part
+
+    rng = np.random.default_rng(len(name) + 10 * k + ord(name[0]))
+    R_t, root, angles, points = _limb_problem(rng, name, 333, 900)
+    index = np.sort(rng.choice(900, 611, replace=False))
+    base = rng.uniform(0.0, 1.2, 611)  # some above alpha^2: clipped, as in prepare()
+    ref = NumpyLikelihood(SHAPE, PARAMS)
+    lik.set_points(points)
+    ref.set_points(points)
+    ctx = lik.prepare(index, base)
+    got = lik.evaluate_limb(ctx, name, R_t, root, angles, DIMS, k)
+    want = ref.evaluate_limb(ref.prepare(index, base), name, R_t, root, angles, DIMS, k)
+    W = limb_world_to_part(name, R_t, root, angles, DIMS, k)
+    parts = PARTITION_PARTS[name][:k]
+    floor = np.minimum(base, 1.0).astype(np.float32)
+    slack = discontinuity_slack(points[index], W, parts, SHAPE, PARAMS, floor, eps=EPS)
+    assert got.shape == (333,) and np.ptp(want) > 5.0  # the angles really move the limb
+    assert np.all(np.abs(got - want) - slack <= tolerance_nats(611))
+    # and the same numbers as the host-built transforms on the device
+    assert np.all(np.abs(got - lik.evaluate(ctx, W, parts)) - slack <= tolerance_nats(611))
+
+
+def test_limb_bad_arguments(lik):
+    rng = np.random.default_rng(5)
+    R_t, root, angles, points = _limb_problem(rng, "rarm", 4, 50)
+    lik.set_points(points)
+    ctx = lik.prepare()
+    with pytest.raises(ValueError, match="unknown limb"):
+        lik.evaluate_limb(ctx, "tail", R_t, root, angles, DIMS)
+    with pytest.raises(ValueError, match="k=3"):
+        lik.evaluate_limb(ctx, "rarm", R_t, root, angles, DIMS, 3)
+    with pytest.raises(ValueError, match=r"\(m, 4\)"):
+        lik.evaluate_limb(ctx, "rarm", R_t, root, angles[:, :3], DIMS)
+    assert lik.evaluate_limb(ctx, "rarm", R_t, root, angles[:0], DIMS).shape == (0,)
+
+
 def test_points_on_area_of_interest_edges(lik):
     """Points exactly on z-range edges: any disagreement is covered by the stated slack."""
     rng = np.random.default_rng(12)

@@ -34,7 +34,7 @@ import numpy as np
 from mdcad.errors import CLError
 from mdcad.likelihood.kernels import build_program
 from mdcad.likelihood.reference import LikelihoodParams
-from mdcad.model.kinematics import PARTS
+from mdcad.model.kinematics import LIMB_SIDE, PARTITION_PARTS, PARTS
 from mdcad.model.shape import PACKED_FIELDS, ShapeModel
 
 __all__ = [
@@ -231,6 +231,7 @@ class OpenCLLikelihood:
         self._centred = np.zeros((0, 3), dtype=np.float32)
         self._origin = np.zeros(3)
         self._assoc_kernel = None
+        self._ang_cap = 0
         self._shift_origin: np.ndarray | None = None
         self._max_points_hint = max_points
         self.set_shape(shape)
@@ -273,7 +274,11 @@ class OpenCLLikelihood:
                 self.context, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR, hostbuf=consts
             )
             knl.set_arg(2, sbuf)
-            v = [knl, sbuf, {}]  # kernel, shape constants, last scalar/buffer args
+            limb = None
+            if len(parts) <= 2:
+                limb = cl.Kernel(prg, "limb_cost_sums")
+                limb.set_arg(2, sbuf)
+            v = [knl, sbuf, {}, limb, {}]  # kernels, shape constants, last scalar/buffer args
             self._variants[parts] = v
         return v
 
@@ -399,7 +404,7 @@ class OpenCLLikelihood:
         m_pad = -(-m // L) * L
         n_chunks = -(-ctx.nvec // t.chunk_vecs)
         self._grow_out(n_chunks * m_pad)
-        knl, _, last = self._variant(parts)
+        knl, _, last = self._variant(parts)[:3]
         if last.get("pts") is not ctx.buffer:
             knl.set_arg(0, ctx.buffer)
             last["pts"] = ctx.buffer
@@ -420,6 +425,68 @@ class OpenCLLikelihood:
             cl.enqueue_copy(self.queue, out, self._out_buf, is_blocking=True)
         except cl.Error as exc:
             raise CLError(f"OpenCL likelihood failed on {self.device.name.strip()} (m={m}, parts={parts}, "
+                          f"points={ctx.n}): {exc}") from exc  # fmt: skip
+        sums = out.reshape(n_chunks, m_pad)[:, :m].sum(axis=0, dtype=np.float64)
+        return sums * self._scale
+
+    def evaluate_limb(self, ctx: PreparedPoints, name: str, R_t: np.ndarray, root: np.ndarray,
+                      angles: np.ndarray, dims, k: int = 2) -> np.ndarray:
+        """``(m,)`` the same log-likelihoods as ``evaluate(ctx, limb_world_to_part(name, R_t,
+        root, angles, dims, k), PARTITION_PARTS[name][:k])``, with the transforms built on
+        the device from the ``(m, 4)`` limb angles (``limb_cost_sums`` in likelihood.cl).
+
+        ``R_t``: ``(3, 3)`` torso rotation; ``root``: ``(3,)`` shoulder/hip, world metres;
+        ``dims``: the :class:`~mdcad.model.subject.BodyDimensions` (the upper bone's length).
+        """
+        cl = self._cl
+        if not isinstance(ctx, PreparedPoints) or ctx.owner() is not self:
+            raise ValueError("ctx must come from this likelihood's prepare()")
+        if name not in LIMB_SIDE or k not in (1, 2):
+            raise ValueError(f"evaluate_limb: unknown limb {name!r} or k={k} (1 or 2)")
+        a = np.asarray(angles, dtype=np.float64)
+        if a.ndim != 2 or a.shape[1] != 4:
+            raise ValueError(f"angles must have shape (m, 4), got {a.shape}")
+        m = a.shape[0]
+        if m == 0 or ctx.n == 0:
+            return np.zeros(m)
+        parts = tuple(PARTITION_PARTS[name][:k])
+        if 4 + m > self._ang_cap:
+            self._ang_cap = max(4 + m, 2 * self._ang_cap)
+            self._ang_host = np.zeros((self._ang_cap, 4), dtype=np.float32)
+            self._ang_buf = cl.Buffer(self.context, cl.mem_flags.READ_ONLY, size=self._ang_cap * 16)
+        host = self._ang_host[: 4 + m]
+        arm = name.endswith("arm")
+        host[0:3, 0:3] = np.asarray(R_t, dtype=np.float64)
+        host[0:3, 3] = np.asarray(root, dtype=np.float64) - ctx.origin
+        host[3] = (LIMB_SIDE[name], 1.0 if arm else -1.0, dims.upper_arm if arm else dims.upper_leg, 0.0)
+        host[4:] = a
+        t = self.tuning
+        L = t.local_size
+        m_pad = -(-m // L) * L
+        n_chunks = -(-ctx.nvec // t.chunk_vecs)
+        self._grow_out(n_chunks * m_pad)
+        v = self._variant(parts)
+        knl, last = v[3], v[4]
+        if last.get("pts") is not ctx.buffer:
+            knl.set_arg(0, ctx.buffer)
+            last["pts"] = ctx.buffer
+        if last.get("ang") is not self._ang_buf or last.get("out") is not self._out_buf:
+            knl.set_arg(1, self._ang_buf)
+            knl.set_arg(3, self._out_buf)
+            last["ang"], last["out"] = self._ang_buf, self._out_buf
+        dims_key = (m, m_pad, ctx.nvec)
+        if last.get("dims") != dims_key:
+            knl.set_arg(4, np.int32(m))
+            knl.set_arg(5, np.int32(m_pad))
+            knl.set_arg(6, np.int32(ctx.nvec))
+            last["dims"] = dims_key
+        out = self._out_host[: n_chunks * m_pad]
+        try:
+            cl.enqueue_copy(self.queue, self._ang_buf, host, is_blocking=False)
+            cl.enqueue_nd_range_kernel(self.queue, knl, (n_chunks, m_pad), (1, L))
+            cl.enqueue_copy(self.queue, out, self._out_buf, is_blocking=True)
+        except cl.Error as exc:
+            raise CLError(f"OpenCL limb likelihood failed on {self.device.name.strip()} (m={m}, limb={name}, "
                           f"points={ctx.n}): {exc}") from exc  # fmt: skip
         sums = out.reshape(n_chunks, m_pad)[:, :m].sum(axis=0, dtype=np.float64)
         return sums * self._scale

@@ -144,3 +144,13 @@ class NumpyLikelihood:
         pts, base = ctx
         cost = point_costs(pts, world_to_part, np.asarray(parts), self.shape, self.params.alpha, base)
         return -cost.sum(axis=1) / (2.0 * self.params.sigma ** 2)
+
+    def evaluate_limb(self, ctx, name: str, R_t: np.ndarray, root: np.ndarray, angles: np.ndarray,
+                      dims, k: int = 2) -> np.ndarray:
+        """``(m,)`` :meth:`evaluate` of one limb partition's parts for ``(m, 4)`` limb angles
+        (transforms from :func:`~mdcad.model.kinematics.limb_world_to_part`; torso rotation
+        ``R_t`` ``(3, 3)`` and root joint ``root`` ``(3,)`` held fixed)."""
+        from mdcad.model.kinematics import PARTITION_PARTS, limb_world_to_part
+
+        W = limb_world_to_part(name, R_t, root, angles, dims, k)
+        return self.evaluate(ctx, W, PARTITION_PARTS[name][:k])

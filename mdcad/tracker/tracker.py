@@ -203,8 +203,16 @@ class Tracker:
         parts = PARTITION_PARTS[name]
         dims = self.dims
 
+        limb = getattr(self.lik, "evaluate_limb", None)
+
         def score(p, k=2):
-            return self._evaluate(ctx, limb_world_to_part(name, R_t, root, p, dims, k), parts[:k])
+            t0 = time.perf_counter()
+            if limb is not None:  # transforms built by the likelihood (on the device)
+                ll = limb(ctx, name, R_t, root, p, dims, k)
+            else:
+                ll = self.lik.evaluate(ctx, limb_world_to_part(name, R_t, root, p, dims, k), parts[:k])
+            self.timing["likelihood"] += time.perf_counter() - t0
+            return ll
 
         return score
 
