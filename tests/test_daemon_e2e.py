@@ -123,6 +123,9 @@ def test_stream_status_and_clean_stop():
         assert st["state"] in ("running", "degraded") and set(st["cameras"]) == {"c0", "c1"}
         assert st["cameras"]["c0"]["state"] == "online" and 20 < st["cameras"]["c0"]["fps"] < 40
         assert {"fuse", "track", "publish", "p50", "p99"} <= set(st["latency_ms"])
+        # a stage's own time per item is part of its capture-to-end latency
+        assert set(st["stage_ms"]) == {"fuse", "track", "publish"}
+        assert 0 < st["stage_ms"]["track"] <= st["latency_ms"]["track"]
         assert set(st["drops"]) == {"capture", "fuse", "track", "publish"}
     finally:
         t0 = time.monotonic()

@@ -554,10 +554,13 @@ class Pipeline:
         p50, p99 = self.latency["publish"].percentile_ms(50), self.latency["publish"].percentile_ms(99)
         if p50 is not None:
             lat["p50"], lat["p99"] = p50, p99
+        stage_ms = {s: self.duration[s].mean_ms() for s in ("fuse", "track", "publish")}
+        stage_ms = {s: v for s, v in stage_ms.items() if v is not None}
         out: dict[str, Any] = {
             "fps": self._rate.hz(now),
             "cameras": cams,
             "latency_ms": lat,
+            "stage_ms": stage_ms,
             "drops": {
                 "capture": capture_drops,
                 "fuse": int(gsum.get("groups_dropped", 0)) + self.fuse_skipped,
