@@ -197,3 +197,46 @@ __kernel void limb_cost_sums(__global const floatV *restrict pts, __global const
 }
 #undef PART_XF
 #endif
+
+/* torso_cost_sums: the same sums for the torso partition: slot 0 is the torso, slots 1..NPARTS-1
+ * parts that ride rigidly on it (fixed transforms C_q relative to the torso frame, so that
+ * M_q = C_q M_torso); M_torso(x_p) built here from the particle's six torso DOF, as
+ * mdcad.model.kinematics.torso_world_to_part: R = Rz(yaw) Ry(pitch) Rx(roll), M = [R^T, -R^T p].
+ *
+ * ang: float4s; ang[3 (q - 1) + i] = row i of C_q (q = 1..NPARTS-1; rotation, translation);
+ * then per particle two float4s at 3 (NPARTS - 1) + 2 p: (p - o, yaw), (pitch, roll, 0, 0)
+ * with p the pelvis relative to the frame origin o (metres) and the angles in radians. */
+#define PART_XF(q) Tq[(q) < NPARTS ? (q) : 0]
+__kernel void torso_cost_sums(__global const floatV *restrict pts, __global const float4 *restrict ang,
+                              __global const float16 *restrict shape, __global float *restrict out,
+                              const int m, const int m_pad, const int nvec)
+{
+    __global const floatV *restrict px = pts;
+    __global const floatV *restrict py = pts + nvec;
+    __global const floatV *restrict pz = pts + 2 * nvec;
+    __global const floatV *restrict base = pts + 3 * nvec;
+    const int c = get_global_id(0);
+    const int p = get_global_id(1);
+    if (p >= m)
+        return;
+    const float4 a = ang[3 * (NPARTS - 1) + 2 * p], b = ang[3 * (NPARTS - 1) + 2 * p + 1];
+    const float cy = cos(a.w), sy = sin(a.w), cp = cos(b.x), sp = sin(b.x), cr = cos(b.y), sr = sin(b.y);
+    /* rows of R^T = columns of R */
+    const float3 W0 = (float3)(cy * cp, sy * cp, -sp);
+    const float3 W1 = (float3)(cy * sp * sr - sy * cr, sy * sp * sr + cy * cr, cp * sr);
+    const float3 W2 = (float3)(cy * sp * cr + sy * sr, sy * sp * cr - cy * sr, cp * cr);
+    const float3 d = a.xyz;
+    const float3 t = (float3)(-(W0.x * d.x + W0.y * d.y + W0.z * d.z), -(W1.x * d.x + W1.y * d.y + W1.z * d.z),
+                              -(W2.x * d.x + W2.y * d.y + W2.z * d.z));
+    float16 Tq[NPARTS];
+    Tq[0] = (float16)(W0, t.x, W1, t.y, W2, t.z, 0.0f, 0.0f, 0.0f, 0.0f);
+    for (int q = 1; q < NPARTS; ++q) {
+        const float4 c0 = ang[3 * (q - 1)], c1 = ang[3 * (q - 1) + 1], c2 = ang[3 * (q - 1) + 2];
+        /* C_q M_torso: rotation rows C_row R^T, translation C_row . t + C_t */
+#define CROW(r) (float4)(r.x * W0 + r.y * W1 + r.z * W2, r.x * t.x + r.y * t.y + r.z * t.z + r.w)
+        Tq[q] = (float16)(CROW(c0), CROW(c1), CROW(c2), 0.0f, 0.0f, 0.0f, 0.0f);
+#undef CROW
+    }
+    CHUNK_SUM(c * m_pad + p)
+}
+#undef PART_XF

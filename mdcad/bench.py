@@ -385,6 +385,17 @@ class CountingLikelihood:
         self.evaluations += int(len(angles)) * self._sizes.get(id(ctx), self._n) * int(k)
         return out
 
+    def evaluate_torso(self, ctx, torso, rel, parts) -> np.ndarray:
+        inner = getattr(self.inner, "evaluate_torso", None)
+        if inner is None:
+            from mdcad.model.kinematics import torso_world_to_part
+
+            return self.evaluate(ctx, torso_world_to_part(torso, rel), parts)
+        out = inner(ctx, torso, rel, parts)
+        self.calls += 1
+        self.evaluations += int(len(torso)) * self._sizes.get(id(ctx), self._n) * len(tuple(parts))
+        return out
+
 
 @dataclass
 class _Call:
@@ -392,6 +403,7 @@ class _Call:
     world_to_part: np.ndarray  # (m, k, 4, 4)
     parts: tuple[int, ...]
     limb: tuple | None = None  # evaluate_limb's (name, R_t, root, angles, dims, k)
+    torso: tuple | None = None  # evaluate_torso's (torso, rel, parts)
 
 
 @dataclass
@@ -450,6 +462,19 @@ class CapturingLikelihood(CountingLikelihood):
                     dims, int(k))  # fmt: skip
             self.calls_seen.append(_Call(self._ctx_ids[id(ctx)], limb_world_to_part(*limb),
                                          tuple(PARTITION_PARTS[name][:k]), limb))  # fmt: skip
+        return out
+
+    def evaluate_torso(self, ctx, torso, rel, parts) -> np.ndarray:
+        if getattr(self.inner, "evaluate_torso", None) is None:
+            return super().evaluate_torso(ctx, torso, rel, parts)
+        out = super().evaluate_torso(ctx, torso, rel, parts)
+        if self.armed and id(ctx) in self._ctx_ids:
+            from mdcad.model.kinematics import torso_world_to_part
+
+            call = (np.array(torso, copy=True), None if rel is None else np.array(rel, copy=True),
+                    tuple(int(q) for q in parts))  # fmt: skip
+            self.calls_seen.append(_Call(self._ctx_ids[id(ctx)], torso_world_to_part(call[0], call[1]),
+                                         call[2], torso=call))  # fmt: skip
         return out
 
 
@@ -692,9 +717,13 @@ def compare_likelihoods(
     for call in cap.calls_seen:
         W, parts = call.world_to_part, call.parts
         c_cl = ctx_cl[call.prepare]
-        def run_cl(c_cl=c_cl, W=W, parts=parts, limb=call.limb):
-            # the call as the tracker made it: limb partitions build their transforms on the device
-            return cl.evaluate(c_cl, W, parts) if limb is None else cl.evaluate_limb(c_cl, *limb)
+        def run_cl(c_cl=c_cl, W=W, parts=parts, limb=call.limb, torso=call.torso):
+            # the call as the tracker made it: partitions build their transforms on the device
+            if limb is not None:
+                return cl.evaluate_limb(c_cl, *limb)
+            if torso is not None:
+                return cl.evaluate_torso(c_cl, *torso)
+            return cl.evaluate(c_cl, W, parts)
 
         got = run_cl()  # warm-up (program build on first use)
         wall = []

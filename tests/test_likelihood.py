@@ -267,6 +267,45 @@ def test_limb_transforms_on_the_device_match_the_reference(lik, name, k):
     assert np.all(np.abs(got - lik.evaluate(ctx, W, parts)) - slack <= tolerance_nats(611))
 
 
+@pytest.mark.parametrize("riders", [(), (1, 3, 5, 6), (2, 8)], ids=["alone", "limb-roots", "others"])
+def test_torso_transforms_on_the_device_match_the_reference(lik, riders):
+    """``evaluate_torso`` (M_q built in the kernel from the six torso DOF, riders composed with
+    their fixed transforms) = the reference on ``torso_world_to_part``'s transforms."""
+    from mdcad.model.kinematics import rigid_inverse, torso_world_to_part
+
+    rng = np.random.default_rng(31 + len(riders))
+    x = rest_pose(position=(0.4, -0.3, 0.95), yaw=0.7)
+    x[6:22] = rng.uniform(0.0, 1.0, 16)
+    T = forward_kinematics(x, DIMS).transforms[0]
+    rel = rigid_inverse(T[0]) @ T[list(riders)] if riders else None
+    parts = (0, *riders)
+    torso = x[0:6] + rng.normal(size=(257, 6)) * [0.08, 0.08, 0.05, 1.0, 0.3, 0.3]
+    points = (np.array([0.4, -0.3, 1.0]) + rng.normal(size=(1200, 3)) * [0.35, 0.35, 0.5]).astype(np.float32)
+    index = np.sort(rng.choice(1200, 801, replace=False))
+    base = rng.uniform(0.0, 1.0, 801).astype(np.float32)
+    ref = NumpyLikelihood(SHAPE, PARAMS)
+    lik.set_points(points)
+    ref.set_points(points)
+    got = lik.evaluate_torso(lik.prepare(index, base), torso, rel, parts)
+    want = ref.evaluate_torso(ref.prepare(index, base), torso, rel, parts)
+    W = torso_world_to_part(torso, rel)
+    slack = discontinuity_slack(points[index], W, parts, SHAPE, PARAMS, base, eps=EPS)
+    assert got.shape == (257,) and np.ptp(want) > 20.0
+    assert np.all(np.abs(got - want) - slack <= tolerance_nats(801))
+
+
+def test_torso_bad_arguments(lik):
+    lik.set_points(np.zeros((10, 3), np.float32))
+    ctx = lik.prepare()
+    torso = np.zeros((3, 6))
+    with pytest.raises(ValueError, match="must be 0"):
+        lik.evaluate_torso(ctx, torso, None, (1,))
+    with pytest.raises(ValueError, match=r"rel must have shape \(2, 4, 4\)"):
+        lik.evaluate_torso(ctx, torso, np.tile(np.eye(4), (1, 1, 1)), (0, 1, 2))
+    with pytest.raises(ValueError, match=r"\(m, 6\)"):
+        lik.evaluate_torso(ctx, torso[:, :5], None, (0,))
+
+
 def test_limb_bad_arguments(lik):
     rng = np.random.default_rng(5)
     R_t, root, angles, points = _limb_problem(rng, "rarm", 4, 50)

@@ -34,7 +34,7 @@ import numpy as np
 from mdcad.errors import CLError
 from mdcad.likelihood.kernels import build_program
 from mdcad.likelihood.reference import LikelihoodParams
-from mdcad.model.kinematics import LIMB_SIDE, PARTITION_PARTS, PARTS
+from mdcad.model.kinematics import LIMB_SIDE, PARTITION_PARTS, PARTS, rigid_inverse
 from mdcad.model.shape import PACKED_FIELDS, ShapeModel
 
 __all__ = [
@@ -278,7 +278,10 @@ class OpenCLLikelihood:
             if len(parts) <= 2:
                 limb = cl.Kernel(prg, "limb_cost_sums")
                 limb.set_arg(2, sbuf)
-            v = [knl, sbuf, {}, limb, {}]  # kernels, shape constants, last scalar/buffer args
+            torso = cl.Kernel(prg, "torso_cost_sums")
+            torso.set_arg(2, sbuf)
+            # kernel, shape constants, last scalar/buffer args; then the same for the limb and torso kernels
+            v = [knl, sbuf, {}, limb, {}, torso, {}]
             self._variants[parts] = v
         return v
 
@@ -438,35 +441,77 @@ class OpenCLLikelihood:
         ``R_t``: ``(3, 3)`` torso rotation; ``root``: ``(3,)`` shoulder/hip, world metres;
         ``dims``: the :class:`~mdcad.model.subject.BodyDimensions` (the upper bone's length).
         """
-        cl = self._cl
-        if not isinstance(ctx, PreparedPoints) or ctx.owner() is not self:
-            raise ValueError("ctx must come from this likelihood's prepare()")
+        self._check_ctx(ctx)
         if name not in LIMB_SIDE or k not in (1, 2):
             raise ValueError(f"evaluate_limb: unknown limb {name!r} or k={k} (1 or 2)")
         a = np.asarray(angles, dtype=np.float64)
         if a.ndim != 2 or a.shape[1] != 4:
             raise ValueError(f"angles must have shape (m, 4), got {a.shape}")
         m = a.shape[0]
-        if m == 0 or ctx.n == 0:
-            return np.zeros(m)
-        parts = tuple(PARTITION_PARTS[name][:k])
-        if 4 + m > self._ang_cap:
-            self._ang_cap = max(4 + m, 2 * self._ang_cap)
-            self._ang_host = np.zeros((self._ang_cap, 4), dtype=np.float32)
-            self._ang_buf = cl.Buffer(self.context, cl.mem_flags.READ_ONLY, size=self._ang_cap * 16)
-        host = self._ang_host[: 4 + m]
+        host = self._param_rows(4 + m)
         arm = name.endswith("arm")
         host[0:3, 0:3] = np.asarray(R_t, dtype=np.float64)
         host[0:3, 3] = np.asarray(root, dtype=np.float64) - ctx.origin
         host[3] = (LIMB_SIDE[name], 1.0 if arm else -1.0, dims.upper_arm if arm else dims.upper_leg, 0.0)
         host[4:] = a
+        return self._launch_param(ctx, tuple(PARTITION_PARTS[name][:k]), 3, host, m, f"limb={name}")
+
+    def evaluate_torso(self, ctx: PreparedPoints, torso: np.ndarray, rel: np.ndarray | None,
+                       parts) -> np.ndarray:
+        """``(m,)`` the same log-likelihoods as ``evaluate(ctx, torso_world_to_part(torso, rel),
+        parts)``, with the transforms built on the device from the ``(m, 6)`` torso DOF
+        (``torso_cost_sums`` in likelihood.cl).
+
+        ``parts``: the torso (0) first, then the parts riding on it, whose part -> torso
+        transforms are ``rel`` ``(len(parts) - 1, 4, 4)`` (None when the torso is alone).
+        """
+        self._check_ctx(ctx)
+        parts = tuple(int(q) for q in np.atleast_1d(np.asarray(parts)))
+        k = len(parts)
+        if not parts or parts[0] != 0 or len(set(parts)) != k or max(parts) >= len(PARTS) or min(parts) < 0:
+            raise ValueError(f"evaluate_torso: parts must be 0 (the torso), then distinct parts; got {parts}")
+        C = np.zeros((0, 4, 4)) if rel is None else rigid_inverse(np.asarray(rel, dtype=np.float64))
+        if C.shape != (k - 1, 4, 4):
+            raise ValueError(f"rel must have shape ({k - 1}, 4, 4) for parts {parts}, got {C.shape}")
+        x = np.asarray(torso, dtype=np.float64)
+        if x.ndim != 2 or x.shape[1] != 6:
+            raise ValueError(f"torso must have shape (m, 6), got {x.shape}")
+        m = x.shape[0]
+        h = 3 * (k - 1)
+        host = self._param_rows(h + 2 * m)
+        host[:h] = C[:, :3, :].reshape(h, 4)
+        per = host[h:].reshape(m, 8)
+        per[:, 0:3] = x[:, 0:3] - ctx.origin
+        per[:, 3:6] = x[:, 3:6]
+        per[:, 6:8] = 0.0
+        return self._launch_param(ctx, parts, 5, host, m, "torso")
+
+    def _check_ctx(self, ctx) -> None:
+        if not isinstance(ctx, PreparedPoints) or ctx.owner() is not self:
+            raise ValueError("ctx must come from this likelihood's prepare()")
+
+    def _param_rows(self, rows: int) -> np.ndarray:
+        """``(rows, 4)`` float32 host rows of the parameter buffer (grown when needed)."""
+        if rows > self._ang_cap:
+            self._ang_cap = max(rows, 2 * self._ang_cap)
+            self._ang_host = np.zeros((self._ang_cap, 4), dtype=np.float32)
+            flags = self._cl.mem_flags.READ_ONLY
+            self._ang_buf = self._cl.Buffer(self.context, flags, size=self._ang_cap * 16)
+        return self._ang_host[:rows]
+
+    def _launch_param(self, ctx: PreparedPoints, parts: tuple[int, ...], which: int, host: np.ndarray, m: int,
+                      what: str) -> np.ndarray:  # fmt: skip
+        """Run the limb (``which`` = 3) or torso (5) kernel of ``parts`` on ``host`` rows."""
+        cl = self._cl
+        if m == 0 or ctx.n == 0:
+            return np.zeros(m)
         t = self.tuning
         L = t.local_size
         m_pad = -(-m // L) * L
         n_chunks = -(-ctx.nvec // t.chunk_vecs)
         self._grow_out(n_chunks * m_pad)
         v = self._variant(parts)
-        knl, last = v[3], v[4]
+        knl, last = v[which], v[which + 1]
         if last.get("pts") is not ctx.buffer:
             knl.set_arg(0, ctx.buffer)
             last["pts"] = ctx.buffer
@@ -486,7 +531,7 @@ class OpenCLLikelihood:
             cl.enqueue_nd_range_kernel(self.queue, knl, (n_chunks, m_pad), (1, L))
             cl.enqueue_copy(self.queue, out, self._out_buf, is_blocking=True)
         except cl.Error as exc:
-            raise CLError(f"OpenCL limb likelihood failed on {self.device.name.strip()} (m={m}, limb={name}, "
+            raise CLError(f"OpenCL likelihood failed on {self.device.name.strip()} (m={m}, {what}, "
                           f"points={ctx.n}): {exc}") from exc  # fmt: skip
         sums = out.reshape(n_chunks, m_pad)[:, :m].sum(axis=0, dtype=np.float64)
         return sums * self._scale

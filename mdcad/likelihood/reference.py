@@ -154,3 +154,11 @@ class NumpyLikelihood:
 
         W = limb_world_to_part(name, R_t, root, angles, dims, k)
         return self.evaluate(ctx, W, PARTITION_PARTS[name][:k])
+
+    def evaluate_torso(self, ctx, torso: np.ndarray, rel: np.ndarray | None, parts) -> np.ndarray:
+        """``(m,)`` :meth:`evaluate` of the torso (``parts[0] == 0``) and the parts riding on it
+        (part -> torso transforms ``rel`` ``(k - 1, 4, 4)``, or None) for ``(m, 6)`` torso DOF
+        (transforms from :func:`~mdcad.model.kinematics.torso_world_to_part`)."""
+        from mdcad.model.kinematics import torso_world_to_part
+
+        return self.evaluate(ctx, torso_world_to_part(torso, rel), parts)

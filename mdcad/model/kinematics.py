@@ -357,3 +357,18 @@ def limb_world_to_part(name: str, R_t: np.ndarray, root: np.ndarray, angles: np.
                 out[1, i, j] = Lo[j][i]
             out[1, i, 3] = -(Lo[0][i] * mid[0] + Lo[1][i] * mid[1] + Lo[2][i] * mid[2])
     return out.transpose(3, 0, 1, 2)
+
+
+def torso_world_to_part(torso: np.ndarray, rel: np.ndarray | None = None) -> np.ndarray:
+    """M_q for ``(m, 6)`` torso DOF: the torso's ``(m, 1, 4, 4)``, or ``(m, 1 + k, 4, 4)`` with
+    the parts that ride rigidly on it, whose part -> torso transforms are ``rel`` ``(k, 4, 4)``
+    (``M_q = rel_q^-1 M_torso``)."""
+    R, p = torso_frame(torso)
+    W = np.zeros((len(R), 4, 4))
+    Rt = np.swapaxes(R, 1, 2)
+    W[:, :3, :3], W[:, :3, 3], W[:, 3, 3] = Rt, -(Rt @ p[:, :, None])[:, :, 0], 1.0
+    if rel is None:
+        return W[:, None]
+    # M_q = (T_t rel_q)^-1 = rel_q^-1 T_t^-1 for every particle and part
+    ctx = np.tensordot(W, rigid_inverse(rel), axes=([1], [2])).transpose(0, 2, 3, 1)
+    return np.concatenate([W[:, None], ctx], axis=1)

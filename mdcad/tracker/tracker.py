@@ -38,6 +38,7 @@ from mdcad.model.kinematics import (
     rest_pose,
     rigid_inverse,
     torso_frame,
+    torso_world_to_part,
 )
 from mdcad.model.shape import ShapeModel
 from mdcad.model.subject import BodyDimensions
@@ -100,20 +101,6 @@ _TORSO_SCORED = (0, *TORSO_CONTEXT)
 _TORSO_REST = [q for q in range(9) if q not in _TORSO_SCORED]
 
 
-def _torso_world_to_part(torso: np.ndarray, rel: np.ndarray | None = None) -> np.ndarray:
-    """M_q for ``(m, 6)`` torso particles: ``(m, 1, 4, 4)``, or ``(m, 1 + k, 4, 4)`` with the
-    parts whose transforms relative to the torso are ``rel`` ``(k, 4, 4)``."""
-    R, p = torso_frame(torso)
-    W = np.zeros((len(R), 4, 4))
-    Rt = np.swapaxes(R, 1, 2)
-    W[:, :3, :3], W[:, :3, 3], W[:, 3, 3] = Rt, -(Rt @ p[:, :, None])[:, :, 0], 1.0
-    if rel is None:
-        return W[:, None]
-    # M_q = (T_t rel_q)^-1 = rel_q^-1 T_t^-1 for every particle and part
-    ctx = np.tensordot(W, rigid_inverse(rel), axes=([1], [2])).transpose(0, 2, 3, 1)
-    return np.concatenate([W[:, None], ctx], axis=1)
-
-
 class Tracker:
     """Tracks one person through a sequence of fused clouds.
 
@@ -166,6 +153,18 @@ class Tracker:
     def _evaluate(self, ctx, world_to_part, parts) -> np.ndarray:
         t0 = time.perf_counter()
         ll = self.lik.evaluate(ctx, world_to_part, parts)
+        self.timing["likelihood"] += time.perf_counter() - t0
+        return ll
+
+    def _evaluate_torso(self, ctx, torso, rel, parts) -> np.ndarray:
+        """``(m,)`` scores of ``(m, 6)`` torso particles: the torso and the parts riding on
+        it (part -> torso ``rel``); transforms built by the likelihood when it can."""
+        t0 = time.perf_counter()
+        fast = getattr(self.lik, "evaluate_torso", None)
+        if fast is not None:
+            ll = fast(ctx, torso, rel, parts)
+        else:
+            ll = self.lik.evaluate(ctx, torso_world_to_part(torso, rel), parts)
         self.timing["likelihood"] += time.perf_counter() - t0
         return ll
 
@@ -262,7 +261,7 @@ class Tracker:
         ctx = self._prepare(sub, C.min(axis=0))
         rel = rigid_inverse(T[0]) @ T[list(TORSO_CONTEXT)]  # (k, 4, 4) part -> torso frame
         def score(p):
-            return self._evaluate(ctx, _torso_world_to_part(p, rel), _TORSO_SCORED)
+            return self._evaluate_torso(ctx, p, rel, _TORSO_SCORED)
 
         P, est, _ = anneal(self.rng, self.particles["torso"], self._sig["torso"] * self._dt_scale, layers,
                            cfg.layer_decay,
@@ -402,7 +401,7 @@ class Tracker:
         ctx = self._prepare(None, None)
 
         def torso_alone(p):
-            return self._evaluate(ctx, _torso_world_to_part(p), (0,))
+            return self._evaluate_torso(ctx, p, None, (0,))
 
         hyps = []
         for yaw in yaws:
