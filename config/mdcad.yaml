@@ -30,6 +30,9 @@ server:
 pipeline:                  # (frames waiting for fusion are bounded by grouping.max_pending / max_ready)
   track_queue: 1           # fused clouds waiting for the tracker; fusion waits for room here and keeps
                            # only the newest group meanwhile (the older ones dropped, counted as fuse)
+  just_in_time: true       # fuse a group only when the tracker is waiting for it, so a cloud never ages
+                           # in the queue for a whole tracker step (lowest latency); false: fuse the next
+                           # group while the tracker works (more frames per second with spare cores)
   publish_queue: 8         # poses waiting to be sent (full: the oldest is dropped, counted)
   max_track_hz: 0          # cap on tracked frames per second (0 = as fast as the tracker runs)
   read_timeout_s: 0.25     # how long one Source.read waits for a frame

@@ -1009,7 +1009,9 @@ def _latency_figures(recv: list[tuple], status: dict | None) -> dict:
     out: dict = {"poses": len(recv)}
     if status is not None:
         out["status"] = {
-            k: status.get(k) for k in ("latency_ms", "fps", "drops", "published", "state") if k in status
+            k: status.get(k)
+            for k in ("latency_ms", "stage_ms", "fps", "drops", "published", "state")
+            if k in status
         }
     if len(recv) < 2:
         return out

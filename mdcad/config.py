@@ -143,6 +143,7 @@ class PipelineConfig:
     """Bounded queues between the stages (each drops its oldest item when full) and reconnection."""
 
     track_queue: int = 1  # fused clouds waiting for the tracker (fusion waits for room here)
+    just_in_time: bool = True  # fuse a group only when the tracker waits for it (lowest latency)
     publish_queue: int = 8  # poses waiting to be sent
     max_track_hz: float = 0.0  # cap on tracked frames per second (0 = as fast as the tracker runs)
     read_timeout_s: float = 0.25  # Source.read timeout

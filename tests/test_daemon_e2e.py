@@ -408,6 +408,59 @@ def test_drop_oldest_queue():
     assert q.get(5.0) is None and time.monotonic() - t0 < 0.5
 
 
+def test_drop_oldest_queue_tells_a_waiting_consumer():
+    import threading
+
+    from mdcad.server.pipeline import DropOldestQueue
+
+    q = DropOldestQueue(1)
+    assert q.wait_for_consumer(0.01) is False  # nobody in get()
+    got = []
+    t = threading.Thread(target=lambda: got.append(q.get(5.0)))
+    t.start()
+    assert q.wait_for_consumer(5.0) is True
+    q.put("x")
+    t.join(5.0)
+    assert got == ["x"] and q.wait_for_consumer(0.01) is False
+
+
+@pytest.mark.parametrize("just_in_time", [True, False])
+def test_fusion_just_in_time_waits_for_the_tracker(just_in_time):
+    """just_in_time: a group is fused only once the tracker has finished its previous cloud and
+    waits, so no cloud ages in the queue for a tracker step; otherwise fusion works ahead."""
+    cfg = default_config()
+    cfg.pipeline = PipelineConfig(just_in_time=just_in_time)
+    parts = fake_parts()
+    fuse_start, step_end = {}, {}
+    inner_fuse, tracker = parts.fuse, parts.tracker
+    tracker.delay = 0.06  # slower than the ~30 groups/s coming in
+
+    def fuse(group):
+        fuse_start[group.seq] = time.monotonic()
+        return inner_fuse(group)
+
+    inner_step = tracker.step
+
+    def step(cloud):
+        pose = inner_step(cloud)
+        step_end[cloud.seq] = time.monotonic()
+        return pose
+
+    parts.fuse, tracker.step = fuse, step
+    d = started(cfg, parts=parts)
+    try:
+        time.sleep(1.2)
+    finally:
+        d.stop()
+    seqs = sorted(step_end)
+    assert len(seqs) >= 8
+    ahead = [fuse_start[b] < step_end[a] for a, b in zip(seqs[:-1], seqs[1:], strict=True)]
+    if just_in_time:
+        assert not any(ahead)  # each cloud fused after the previous step ended
+    else:
+        assert sum(ahead) >= len(ahead) // 2  # fused while the tracker worked on the previous one
+
+
 class GarbageSource(SyntheticSource):
     """TEST DOUBLE: frame n is garbage of the kind ``bad[n]`` (shape, nan, backwards, zeros)."""
 

@@ -68,6 +68,7 @@ class DropOldestQueue:
         self._items: deque = deque()
         self._cond = threading.Condition(threading.Lock())
         self._closed = False
+        self._waiting = 0  # consumers blocked in get()
 
     def put(self, item: Any) -> bool:
         """Append ``item``; returns False when an older item had to be dropped for it."""
@@ -86,10 +87,23 @@ class DropOldestQueue:
         """The oldest item, waiting up to ``timeout`` s; ``None`` on timeout or when closed."""
         with self._cond:
             if not self._items and not self._closed:
-                self._cond.wait(timeout)
+                self._waiting += 1
+                self._cond.notify_all()  # wakes wait_for_consumer
+                try:
+                    self._cond.wait(timeout)
+                finally:
+                    self._waiting -= 1
             item = self._items.popleft() if self._items else None
             self._cond.notify_all()  # wakes wait_for_space
             return item
+
+    def wait_for_consumer(self, timeout: float) -> bool:
+        """Wait up to ``timeout`` s until a consumer is blocked in :meth:`get` on the empty
+        queue; True when one is (an item put now is taken at once)."""
+        with self._cond:
+            if not (self._waiting and not self._items) and not self._closed:
+                self._cond.wait(timeout)
+            return bool(self._waiting and not self._items)
 
     def wait_for_space(self, timeout: float) -> bool:
         """Wait up to ``timeout`` s until the queue is not full; True when it is not."""
@@ -454,10 +468,13 @@ class Pipeline:
                 self.fuse_skipped += 1
                 return
             self._warm = True
-        # Fuse only when the tracker has room for the cloud: while it is busy, newer groups replace
-        # the one held here (the older is dropped and counted), so no fusion work is wasted on clouds
-        # that would be dropped in front of the tracker, and the tracker gets the newest frame.
-        while not self.track_q.wait_for_space(0.005):
+        # Fuse only when the tracker has room for the cloud (just_in_time: only when it waits for
+        # one): while it is busy, newer groups replace the one held here (the older is dropped and
+        # counted), so no fusion work is wasted on clouds that would be dropped in front of the
+        # tracker, and the tracker gets the newest frame; just in time, that frame has not aged in
+        # the queue for a whole tracker step (latency), at the price of fusing in series with tracking.
+        ready = self.track_q.wait_for_consumer if self.config.just_in_time else self.track_q.wait_for_space
+        while not ready(0.005):
             if self.stop_event.is_set():
                 return
             newer = self.grouper.poll() if hasattr(self.grouper, "poll") else []
