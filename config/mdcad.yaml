@@ -76,8 +76,9 @@ grouping:                  # frames of unsynchronised cameras -> one group per t
   # tolerance: null        # max |stamp - reference| in a group (null = half a frame period)
   # deadline: null         # a group leaves this long after its first frame (null = 1.5 x tolerance)
   # dead_after: 0.5        # a camera silent this long is not waited for
-  # reuse: null            # a camera missing from a group is filled with its previous frame if that is
-  #                        # this close to the reference, seconds (null = one frame period, 0 = never)
+  # reuse: null            # a camera missing from a group is filled with its next frame when that comes
+  #                        # before the deadline, else with its previous frame if that is this close
+  #                        # to the reference, seconds (null = one frame period, 0 = never fill)
   # max_pending: 8         # frames kept per camera (oldest dropped, counted)
   # max_ready: 2           # finished groups waiting for fusion (oldest dropped, counted)
 

@@ -251,24 +251,37 @@ def test_group_stamps_and_recording(tmp_path):
     assert [g.indices for g in rec_groups] == [g.indices for g in groups]
 
 
-def test_half_period_offset_reuses_the_previous_frame_instead_of_splitting():
-    """Two cameras offset by about half a period, with jitter: without reuse the groups
-    alternate between both cameras and one; with it (the default) every group after the
-    first holds both, and the refills are counted."""
+def test_half_period_offset_pairs_each_frame_once_instead_of_splitting():
+    """Two cameras offset by about half a period, with jitter: without filling the groups
+    alternate between both cameras and one; with it (the default) a camera missing from the
+    window is filled with its next frame, due before the deadline, so there is one full
+    group per camera period and every frame is used once, live and offline alike."""
     rng = np.random.default_rng(4)
     p = 1 / 30
     ta = np.arange(120) * p + rng.normal(0, 0.001, 120)
     tb = np.arange(120) * p + 0.5 * p + rng.normal(0, 0.001, 120)
     split = group_stamps({"a": ta, "b": tb}, GroupingConfig(reuse=0))
     assert sum(len(g.indices) == 1 for g in split) > 10
-    g = FrameGrouper(["a", "b"], clock="t")
-    out = []
-    for cam, t in sorted([("a", t) for t in ta] + [("b", t) for t in tb], key=lambda c: c[1]):
-        out += g.poll(t - 1e-12)
-        g.push(Frame(cam, 0, t, t, t, np.zeros((2, 2), np.float32)), t)
-    out += g.flush()
-    assert all(len(grp.frames) == 2 for grp in out[1:])
-    st = g.stats(ta[-1])
-    assert st["a"]["reused"] + st["b"]["reused"] > 10
+    frames = [frame("a", k, t) for k, t in enumerate(ta)] + [frame("b", k, t) for k, t in enumerate(tb)]
+    g = FrameGrouper(["a", "b"])
+    live = [grp for _, grp in drive(g, frames, 4100)]
+    assert len(live) == 120 and all(len(grp.frames) == 2 for grp in live)
+    assert [(grp.frames["a"].seq, grp.frames["b"].seq) for grp in live] == [(k, k) for k in range(120)]
+    assert all(abs(grp.frames["b"].t - grp.frames["a"].t) <= g.deadline for grp in live)
+    off = group_stamps({"a": ta, "b": tb})
+    assert [tuple(grp.indices.values()) for grp in off] == [(k, k) for k in range(120)]
+
+
+def test_a_dropped_frame_is_filled_with_the_previous_one():
+    """A camera that drops a frame leaves no next frame before the deadline: its previous
+    frame, within one period, fills the group again and is counted as reused."""
+    p = 1 / 30
+    frames = [frame("a", k, k * p) for k in range(30)]
+    frames += [frame("b", k, k * p + 0.004) for k in range(30) if k not in (10, 20)]
+    g = FrameGrouper(["a", "b"])
+    groups = [grp for _, grp in drive(g, frames, 1100)]
+    assert len(groups) == 30 and all(len(grp.frames) == 2 for grp in groups)
+    assert groups[10].frames["b"].seq == 9 and groups[20].frames["b"].seq == 19
+    assert g.stats(1.1)["b"]["reused"] == 2
     with pytest.raises(ValueError, match="grouping.reuse"):
         GroupingConfig(reuse=-1)

@@ -16,12 +16,15 @@ Rule (the same live and offline)
   a late or dead camera never blocks it. A camera is dead (not waited for) when it has
   delivered nothing for ``dead_after`` seconds (default 0.5 s); it is listed in
   ``missing`` and its ``missed`` count grows.
-* **Reuse** (``reuse`` seconds; default one frame period, 0 turns it off): a camera
-  with no frame in the window but whose previous grouped frame lies
-  within ``reuse`` of the reference fills the group with that frame again (counted as
-  ``reused``). Two free-running cameras offset by about half a period otherwise
+* **Fill** (``reuse`` seconds; default one frame period, 0 turns it off): a camera with
+  no frame in the window fills the group with its next frame when that arrives before the
+  deadline (stamp in ``(r + tolerance, r + min(reuse, deadline)]``, taken as a member),
+  else with its previous grouped frame when that lies within ``reuse`` of ``r`` (used
+  again, counted as ``reused``). Two free-running cameras offset by about half a period otherwise
   alternate between full groups and groups of one camera, and a group that sees the
-  person from one side only is where a tracker loses limbs.
+  person from one side only is where a tracker loses limbs; filling with the next frame
+  keeps one group per camera period instead of splitting a pair into two groups that
+  each reuse a frame.
 * A frame that arrives for a group already emitted without it is **late**: counted and
   dropped. A frame whose stamp goes backwards on its camera is **rejected**.
 * Live, at most ``max_ready`` finished groups wait for the consumer; when the tracker is
@@ -254,9 +257,13 @@ class FrameGrouper:
                 cand = [p for p in st.pending if lo <= p[0] <= hi]
                 if cand:
                     chosen[cam] = cand[-1]
-                elif st.pending and st.pending[-1][0] > hi:
+                    continue
+                ahead = [p for p in st.pending if hi < p[0] <= r + min(self.reuse, self.deadline)]
+                if ahead:
+                    chosen[cam] = ahead[0]  # its next frame, due before the deadline: fill with it
+                elif st.pending and st.pending[-1][0] > max(hi, r + min(self.reuse, self.deadline)):
                     pass  # its stamps only grow and it is already past the window: nothing to wait for
-                elif self._alive(cam, now):
+                elif self._alive(cam, now) and not ahead:
                     complete = False
             if not (complete or flush or now >= r + self.deadline):
                 return
@@ -377,10 +384,11 @@ class _Stamp:
 
 def _offline(items: list, cameras: Sequence[str], config: GroupingConfig | None) -> tuple[list, FrameGrouper]:
     cfg = config or GroupingConfig()
-    tol, _ = cfg.resolved()
-    # Offline every future frame is known, so a group can close once the stream passes r + tolerance.
+    tol, dl = cfg.resolved()
+    # Offline every future frame is known: a group closes once the stream passes its deadline,
+    # as live with no transport delay.
     g = FrameGrouper(
-        cameras, GroupingConfig(**{**cfg.__dict__, "tolerance": tol, "deadline": tol}), clock="t"
+        cameras, GroupingConfig(**{**cfg.__dict__, "tolerance": tol, "deadline": dl}), clock="t"
     )
     items.sort(key=lambda f: (float(f.t), cameras.index(f.camera) if f.camera in cameras else -1))
     out: list[FrameGroup] = []

@@ -73,10 +73,10 @@ def iter_groups(frames: Iterable[Frame], cameras: list[str],
     """Stream the groups of time-ordered frames, using ``t`` as the clock.
 
     Offline every later frame is known, so a group closes as soon as the stream passes
-    its reference time plus the tolerance (the deadline equals the tolerance)."""
+    its deadline (as live, with no transport delay)."""
     cfg = config or GroupingConfig()
-    tol, _ = cfg.resolved()
-    g = FrameGrouper(cameras, GroupingConfig(**{**cfg.__dict__, "tolerance": tol, "deadline": tol,
+    tol, dl = cfg.resolved()
+    g = FrameGrouper(cameras, GroupingConfig(**{**cfg.__dict__, "tolerance": tol, "deadline": dl,
                                                   "max_ready": 1_000_000}), clock="t")  # fmt: skip
     for f in frames:
         yield from g.poll(float(f.t) - 1e-12)
