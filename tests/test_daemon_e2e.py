@@ -120,6 +120,8 @@ def test_stream_status_and_clean_stop():
             VALIDATOR.validate(p)
         seqs = [p["seq"] for p in poses]
         assert seqs == sorted(seqs) and len(set(seqs)) == 20
+        ages = [p["age_ms"] for p in poses]  # capture host time -> sent, per pose
+        assert all(0 <= a < 5000 for a in ages) and np.median(ages) <= st["latency_ms"]["p99"] + 1
         assert st["state"] in ("running", "degraded") and set(st["cameras"]) == {"c0", "c1"}
         assert st["cameras"]["c0"]["state"] == "online" and 20 < st["cameras"]["c0"]["fps"] < 40
         assert {"fuse", "track", "publish", "p50", "p99"} <= set(st["latency_ms"])

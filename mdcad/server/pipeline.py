@@ -518,6 +518,9 @@ class Pipeline:
             return
         pose, host = item
         t0 = time.monotonic()
+        extra = getattr(pose, "extra", None)
+        if isinstance(extra, dict):  # the pose's age when it is sent: capture host time -> now
+            extra["age_ms"] = round(1e3 * max(0.0, t0 - host), 2)
         self.publish(pose)
         now = time.monotonic()
         self.duration["publish"].add(now - t0)
