@@ -1590,11 +1590,15 @@ def format_markdown(result: dict) -> str:
         if not lat or "error" in lat:
             continue
         st = (lat.get("status") or {}).get("latency_ms") or {}
+        sm = (lat.get("status") or {}).get("stage_ms") or {}
         c = lat.get("client") or {}
+        pd = lat.get("per_datagram") or {}
         rows.append(
             f"| {name} | {lat['poses']} | {_f(c.get('rate_hz'), '.1f')} | {_f(c.get('lost_pct'), '.0f')} | "
+            f"{_f(pd.get('p50_ms'), '.0f')} / {_f(pd.get('p99_ms'), '.0f')} | "
             f"{_f(st.get('p50'), '.0f')} / {_f(st.get('p99'), '.0f')} | {_f(st.get('fuse'), '.0f')} / "
             f"{_f(st.get('track'), '.0f')} / {_f(st.get('publish'), '.0f')} | "
+            f"{_f(sm.get('fuse'), '.1f')} / {_f(sm.get('track'), '.1f')} / {_f(sm.get('publish'), '.1f')} | "
             f"{_f(c.get('relative_p90_ms'), '.0f')} / "
             f"{_f(c.get('relative_p99_ms'), '.0f')} | {_f(c.get('anchored_p99_ms'), '.0f')} | "
             f"{_f(lat.get('daemon_cpu_cores'), '.2f')} |"
@@ -1605,10 +1609,10 @@ def format_markdown(result: dict) -> str:
             f"**Latency of `mdcad run`** ({lat.get('seconds')} s window after "
             f"{lat.get('warmup_s')} s warm-up; ms):",
             "",
-            "| daemon | poses | poses/s | lost % | STATUS p50 / p99 | STATUS mean to end of fuse "
-            "/ track / publish "
+            "| daemon | poses | poses/s | lost % | per datagram p50 / p99 | STATUS p50 / p99 "
+            "| STATUS mean to end of fuse / track / publish | STATUS stage ms fuse / track / publish "
             "| client p90 / p99 above its median | anchored p99 | daemon CPU (cores) |",
-            "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
             *rows,
             "",
         ]
