@@ -126,6 +126,8 @@ tracker:                   # annealed partitioned particle filter (paper IV)
   # max_points: 2500       # the cloud is thinned to this many points per frame
   # torso_points: 1000     # the torso partition is scored on a random subset of this many points (0 = all)
   # limb_margin: 0.25      # a limb is scored on the points this close (m) to its previous bones (0 = its reach)
+  # velocity: 0.5          # fraction of particles moved by the recent velocity before the random walk
+  #                        # (a constant-velocity hypothesis for fast motion; 0 = random walk alone)
   # lost_score: 0.45       # a frame is lost when fewer than this fraction of points is explained...
   # lost_frames: 3         # ...and that many lost frames in a row re-initialise the track
   # verify_frames: 30      # after an initialisation, a nearly as good opposite heading is tracked

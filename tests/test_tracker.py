@@ -99,3 +99,39 @@ def test_short_sequence_is_tracked_and_loss_is_flagged_and_recovered():
     est = tr.step(cloud(y, seq=30, t=1.5))
     assert not est.lost
     assert marker_error(est, y).max() < 0.15
+
+
+def test_velocity_is_estimated_wrapped_and_bounded():
+    tr = Tracker(cfg(), CAMS, subject=DIMS)
+    before = pose_a()
+    before[3] = np.pi - 0.01
+    tr.x = before.copy()
+    tr.x[0] += 0.05  # 1.5 m/s over one frame
+    tr.x[3] = -np.pi + 0.02  # the heading crossed +-pi: a turn of 0.03 rad, not ~2 pi
+    tr.x[9] += 2.0  # 60 rad/s: bounded
+    tr._update_velocity(before, 1 / 30)
+    assert tr._vel[0] == pytest.approx(1.5) and tr._vel[3] == pytest.approx(0.9)
+    assert tr._vel[9] == pytest.approx(15.0)
+    tr._update_velocity(tr.x.copy(), 1 / 30)  # standing still now: the smoothed velocity halves
+    assert tr._vel[0] == pytest.approx(0.75)
+    tr._update_velocity(tr.x.copy(), 1.0)  # a long gap: no velocity to trust
+    assert tr._vel is None
+
+
+@pytest.mark.parametrize("fraction", [0.0, 0.5, 1.0])
+def test_prediction_moves_that_fraction_of_particles_within_limits(fraction):
+    from mdcad.model.kinematics import LOWER, UPPER
+
+    tr = Tracker(cfg(velocity=fraction), CAMS, subject=DIMS)
+    x = pose_a()
+    m = 400
+    tr.particles = {"torso": np.tile(x[0:6], (m, 1)), "rarm": np.tile(x[6:10], (m, 1))}
+    tr._vel = np.zeros(22)
+    tr._vel[0], tr._vel[9] = 1.2, 100.0  # the elbow would pass its limit
+    tr._predict(1 / 30)
+    moved = np.abs(tr.particles["torso"][:, 0] - x[0]) > 1e-9
+    assert moved.mean() == pytest.approx(fraction, abs=0.08)
+    assert np.allclose(tr.particles["torso"][moved, 0], x[0] + 0.04)
+    assert np.all(tr.particles["rarm"][:, 3] <= UPPER[9]) and np.all(tr.particles["rarm"][:, 3] >= LOWER[9])
+    with pytest.raises(ValueError, match="tracker.velocity"):
+        TrackerConfig(velocity=1.5)

@@ -36,6 +36,9 @@ class TrackerConfig:
         (0 = all).
     limb_margin: a limb partition is scored on the points within this distance (m) of the
         limb's previous bones (0 = its whole reach); re-detection searches the whole reach.
+    velocity: the fraction of each partition's particles moved by the smoothed velocity of
+        the last estimates before the eq. (6) diffusion (a constant-velocity hypothesis beside
+        the random walk's zero velocity; 0 = the random walk alone).
     lost_score: the frame is lost when fewer than this fraction of points is explained.
     lost_frames: that many consecutive low-score frames trigger re-initialisation.
     verify_frames: after an initialisation whose best fit facing the other way is nearly as
@@ -60,6 +63,7 @@ class TrackerConfig:
     max_points: int = 2500
     torso_points: int = 1000
     limb_margin: float = 0.25
+    velocity: float = 0.5
     lost_score: float = 0.45
     redetect_points: int = 30
     verify_frames: int = 30
@@ -79,6 +83,8 @@ class TrackerConfig:
             raise ValueError(f"tracker.survival must be in (0, 1), got {self.survival}")
         if not 0.0 < self.layer_decay <= 1.0:
             raise ValueError(f"tracker.layer_decay must be in (0, 1], got {self.layer_decay}")
+        if not 0.0 <= self.velocity <= 1.0:
+            raise ValueError(f"tracker.velocity must be in [0, 1], got {self.velocity}")
         if self.alpha <= 0 or self.sigma <= 0:
             raise ValueError("tracker.alpha and tracker.sigma must be positive")
         merged = {k: list(v) for k, v in DEFAULT_SIGMAS.items()}

@@ -61,6 +61,9 @@ HEAD_CENTRE = 0.10
 HEAD_RADIUS = 0.075
 #: The motion model's diffusion grows with the time since the last frame, up to this factor.
 MAX_DT_SCALE = 4.0
+#: Bounds of the velocity used for the constant-velocity prediction (m/s, rad/s).
+MAX_SPEED = 4.0
+MAX_ANGULAR_SPEED = 15.0
 #: A rival heading hypothesis is raced when its fit is within this fraction of the best.
 RIVAL_MARGIN = 0.25
 #: Pelvis travel (m) after which the heading race prefers the heading that walks forwards,
@@ -134,6 +137,7 @@ class Tracker:
         self.redetections = 0
         self.heading_switches = 0
         self._last_t: float | None = None
+        self._vel: np.ndarray | None = None  # (22,) smoothed DOF velocity, per second
         self._walk: deque = deque()  # (t, pelvis x, y) of the last second
         self._dt_scale = 1.0
         self._rival: dict | None = None
@@ -394,6 +398,7 @@ class Tracker:
         returns the explained fraction of the points."""
         cfg, m, rng = self.config, self.config.particles, self.rng
         self._dt_scale = 1.0  # the refinement passes below are searches, not time steps
+        self._vel = None
         centre, yaws = self._torso_candidates(pts)
         if heading is not None:
             yaws = [heading]
@@ -464,10 +469,14 @@ class Tracker:
             self.initialise(pts)
             self.low = 0
         else:
+            before, inits = self.x.copy(), self.initialisations
+            self._predict(dt)
             self._track(pts)
             if self._rival is not None:
                 self._race(pts)
             self._check_walking_backwards(pts, cloud.t)
+            if self.initialisations == inits:
+                self._update_velocity(before, dt)
         explained = float(np.mean(self._costs(W=self._W).min(axis=0) < cfg.alpha**2))
         lost = explained < cfg.lost_score
         self.low = self.low + 1 if lost else 0
@@ -483,6 +492,35 @@ class Tracker:
         total = time.perf_counter() - t_start
         self.timing["filter"] += total - (self.timing["likelihood"] - lik_before)
         return self._output(cloud, pts, lost=lost, score=explained)
+
+    def _predict(self, dt: float) -> None:
+        """Move a fraction ``config.velocity`` of every partition's particles by the smoothed
+        velocity of its DOF over ``dt`` seconds (a constant-velocity prediction mixed into the
+        eq. (6) random walk, which then diffuses all of them): fast limbs (running, a quick
+        wave) move further in one frame than the random walk reaches, while the other
+        particles keep the zero-velocity hypothesis for a limb that stops or turns back."""
+        frac = self.config.velocity
+        if self._vel is None or frac <= 0 or not np.isfinite(dt) or dt <= 0:
+            return
+        step = self._vel * min(dt, MAX_DT_SCALE / self.config.rate_hz)
+        for name, P in self.particles.items():
+            dof = list(PARTITIONS[name])
+            pick = self.rng.random(len(P)) < frac
+            P[pick] += step[dof]
+            np.clip(P, LOWER[dof], UPPER[dof], out=P)
+
+    def _update_velocity(self, before: np.ndarray, dt: float) -> None:
+        """Smoothed DOF velocity (per second) from the last two estimates; heading wrapped,
+        bounded by ``MAX_SPEED`` (m/s) and ``MAX_ANGULAR_SPEED`` (rad/s)."""
+        if not np.isfinite(dt) or dt <= 0 or dt > MAX_DT_SCALE / self.config.rate_hz:
+            self._vel = None
+            return
+        d = self.x - before
+        d[3] = (d[3] + np.pi) % (2 * np.pi) - np.pi
+        v = d / dt
+        v[0:3] = np.clip(v[0:3], -MAX_SPEED, MAX_SPEED)
+        v[3:] = np.clip(v[3:], -MAX_ANGULAR_SPEED, MAX_ANGULAR_SPEED)
+        self._vel = v if self._vel is None else 0.5 * (self._vel + v)
 
     def _race(self, pts: np.ndarray) -> None:
         """Track the rival heading hypothesis of the last initialisation beside the main one
