@@ -27,7 +27,7 @@ from mdcad.likelihood.opencl import (
 from mdcad.likelihood.reference import LikelihoodParams, NumpyLikelihood, associate
 from mdcad.likelihood.reference import part_costs as reference_part_costs
 from mdcad.model.kinematics import DOF, PARTITION_PARTS, PARTS, forward_kinematics, rest_pose
-from mdcad.model.shape import ShapeModel
+from mdcad.model.shape import HEAD, ShapeModel
 from mdcad.model.subject import BodyDimensions
 
 pytestmark = pytest.mark.opencl
@@ -264,6 +264,41 @@ def test_other_shapes_and_classes(device):
     check(lik, points, w2p[:, [1, 2]], (1, 2), shape=odd)
 
 
+#: The torso partition's parts: torso, upper arms and legs, and the head (torso frame).
+TORSO_HEAD = (0, 1, 3, 5, 6, HEAD)
+
+
+def _with_head(w2p, parts):
+    """``(m, k, 4, 4)`` transforms of ``parts`` from ``(m, 9, 4, 4)``: the head's is the torso's."""
+    return np.ascontiguousarray(w2p[:, [0 if q == HEAD else q for q in parts]])
+
+
+def _head_points(rng, w2p, s):
+    """``(s, 3)`` world points in a box around the head of the first pose (inside, on and
+    outside its surface, across the ends of its band)."""
+    h = SHAPE.head
+    local = np.stack([rng.uniform(-1.8, 1.8, s) * h.a_front, rng.uniform(-1.8, 1.8, s) * h.b_left,
+                      h.z0 + rng.uniform(-0.2, 1.2, s) * h.length, np.ones(s)], -1)  # fmt: skip
+    return (local @ np.linalg.inv(w2p[0, 0]).T)[:, :3]
+
+
+def test_head_matches_reference(lik):
+    """The head (index HEAD, in the torso's frame) scored alone, with the torso, and in the
+    torso partition, with base costs: kernel and reference agree, and the head counts."""
+    rng = np.random.default_rng(19)
+    points, w2p = random_problem(rng, 150, 700, SHAPE)
+    points = np.concatenate([points, _head_points(rng, w2p, 300)]).astype(np.float32)
+    for parts in [(HEAD,), (HEAD, 0), TORSO_HEAD]:
+        check(lik, points, _with_head(w2p, parts), parts)
+    idx = rng.choice(len(points), 400, replace=False)
+    check(lik, points, _with_head(w2p, TORSO_HEAD), TORSO_HEAD, idx, rng.uniform(0, 1.2, 400))
+    lik.set_points(points)
+    ctx = lik.prepare()
+    with_head = lik.evaluate(ctx, _with_head(w2p, TORSO_HEAD), TORSO_HEAD)
+    without = lik.evaluate(ctx, _with_head(w2p, TORSO_HEAD[:-1]), TORSO_HEAD[:-1])
+    assert np.all(with_head >= without - 1e-9) and np.mean(with_head > without + 1.0) > 0.9
+
+
 def test_associate_matches_reference(lik):
     rng = np.random.default_rng(14)
     points, w2p = random_problem(rng, 3, 3000, SHAPE)
@@ -340,6 +375,7 @@ def test_simulated_recording_frame(lik):
     w2p = _poses_near(points[points[:, 2] > 0.05], rng, 30)
     check(lik, points, w2p, ALL)
     check(lik, points, w2p[:, [0]], (0,))
+    check(lik, points, _with_head(w2p, TORSO_HEAD), TORSO_HEAD)
 
 
 def test_bad_arguments(lik, device):
@@ -352,7 +388,11 @@ def test_bad_arguments(lik, device):
     with pytest.raises(ValueError, match="distinct"):
         lik.evaluate(ctx, w2p[:, [1, 1]], (1, 1))
     with pytest.raises(ValueError, match="distinct"):
-        lik.evaluate(ctx, w2p[:, [0]], (9,))
+        lik.evaluate(ctx, w2p[:, [0]], (HEAD + 1,))
+    headless = OpenCLLikelihood(ShapeModel(SHAPE.parts), PARAMS, device=device)
+    headless.set_points(points)
+    with pytest.raises(ValueError, match="distinct"):
+        headless.evaluate(headless.prepare(), w2p[:, [0]], (HEAD,))
     with pytest.raises(IndexError, match="out of range"):
         lik.prepare(np.array([0, 20]))
     with pytest.raises(ValueError, match="base_cost has 3 values for 2 points"):

@@ -3,7 +3,7 @@ import pytest
 from synth import surface_points
 
 from mdcad.model import PARTS, BodyDimensions, ShapeModel, signed_distance
-from mdcad.model.shape import _profile
+from mdcad.model.shape import HEAD, _profile
 
 
 @pytest.mark.parametrize("name", PARTS)
@@ -56,3 +56,31 @@ def test_packed_table_layout():
     tab = shape.packed()
     assert tab.shape == (9, 16) and tab.dtype == np.float32
     assert tab[0, 4] == pytest.approx(shape.parts[0].length)
+
+
+def test_head_rides_above_the_neck_in_the_torso_frame():
+    """The head is an upright elliptic cylinder (eq. 7, no taper) in the torso's frame,
+    its band above the neck joint; packed(head=True) appends its row as index HEAD."""
+    dims = BodyDimensions.standard(1.8)
+    shape = ShapeModel.from_dimensions(dims)
+    head = shape.part(HEAD)
+    assert head is shape.head and shape.part(0) is shape.parts[0]
+    assert dims.torso + 0.05 < head.z0 < head.z0 + head.length < dims.height - dims.upper_leg - dims.lower_leg
+    rng = np.random.default_rng(4)
+    p = surface_points(head, 500, rng)
+    d, valid = signed_distance(p, head)
+    np.testing.assert_allclose(d, 0.0, atol=1e-9)
+    assert valid.all()
+    # below the band (the neck, the top of the torso) and above it: not the head's
+    outside = np.array([[head.a_front, 0, head.z0 - 0.01], [0, head.b_left, head.z0 + head.length + 0.01]])
+    _, valid = signed_distance(outside, head)
+    assert not valid.any()
+    tab = shape.packed(head=True)
+    assert tab.shape == (10, 16) and np.array_equal(tab[:9], shape.packed())
+    assert tab[HEAD, 5] == pytest.approx(head.z0)
+    wider = shape.scaled(1.2)
+    assert wider.head.b_left == pytest.approx(1.2 * head.b_left) and wider.head.z0 == head.z0
+    headless = ShapeModel(shape.parts)
+    assert headless.packed(head=True).shape == (9, 16)
+    with pytest.raises(IndexError, match="no part 9"):
+        headless.part(HEAD)

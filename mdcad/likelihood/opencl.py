@@ -249,7 +249,7 @@ class OpenCLLikelihood:
         if len(shape) != len(PARTS):
             raise ValueError(f"shape model has {len(shape)} parts, expected {len(PARTS)}")
         self.shape = shape
-        packed = shape.packed()
+        packed = shape.packed(head=True)  # the head's row (index HEAD) last, if the shape has one
         self._constants = np.stack([part_constants(r) for r in packed])
         self._classes = part_classes(packed)
         self._variants.clear()
@@ -382,15 +382,16 @@ class OpenCLLikelihood:
         """``(m,)`` float64 log p(y | x) in nats over the prepared points (eq. 8-11, reference's reading).
 
         ``world_to_part``: ``(m, k, 4, 4)`` M_q(x) of the ``k`` parts listed in ``parts``
-        (indices into ``PARTS``, each once).
+        (indices into ``PARTS`` or ``HEAD`` of ``mdcad.model.shape``, each once).
         """
         cl = self._cl
         if not isinstance(ctx, PreparedPoints) or ctx.owner() is not self:
             raise ValueError("ctx must come from this likelihood's prepare()")
         parts = tuple(int(q) for q in np.atleast_1d(np.asarray(parts)))
         k = len(parts)
-        if not 1 <= k <= len(PARTS) or len(set(parts)) != k or min(parts) < 0 or max(parts) >= len(PARTS):
-            raise ValueError(f"parts must be 1..9 distinct indices into PARTS, got {parts}")
+        known = len(self._classes)  # the nine PARTS, and HEAD when the shape has a head
+        if not 1 <= k <= len(PARTS) or len(set(parts)) != k or min(parts) < 0 or max(parts) >= known:
+            raise ValueError(f"parts must be 1..9 distinct indices into PARTS (or HEAD), got {parts}")
         m, xf = self._transforms(world_to_part, ctx.origin, k)
         if m == 0 or ctx.n == 0:
             return np.zeros(m)
@@ -432,7 +433,7 @@ class OpenCLLikelihood:
             for key in ("CHUNK_VECS", "BLOCK", "SKIP_EMPTY"):
                 defines.pop(key)
             prg = build_program(self.context, "associate.cl", defines)
-            consts = np.ascontiguousarray(self._constants)
+            consts = np.ascontiguousarray(self._constants[: len(PARTS)])
             flags = cl.mem_flags
             self._assoc_shape = cl.Buffer(self.context, flags.READ_ONLY | flags.COPY_HOST_PTR, hostbuf=consts)
             self._assoc_xf_host = np.zeros((9, 16), dtype=np.float32)
@@ -570,7 +571,7 @@ def discontinuity_slack(
     base = np.full(n, a2) if base_cost is None else np.minimum(np.asarray(base_cost, np.float64), a2)
     near = np.zeros((m, n), dtype=bool)
     for qi, q in enumerate(np.asarray(parts).reshape(-1)):
-        p = shape.parts[int(q)]
+        p = shape.part(int(q))
         local = np.einsum("mij,nj->mni", W[:, qi, :3, :3], pts) + W[:, qi, None, :3, 3]
         zs = local[..., 2] - p.z0
         lo, hi = max(0.0, p.aoi_lo), min(p.length, p.aoi_hi)

@@ -56,7 +56,8 @@ def point_costs(points: np.ndarray, world_to_part: np.ndarray, parts: np.ndarray
     """Per-point costs ``(m, n)``: min(base_i, min over associated parts of d^2).
 
     ``points``: ``(n, 3)`` world; ``world_to_part``: ``(m, k, 4, 4)`` M_q(x) for the k parts
-    listed in ``parts`` (indices into ``PARTS``); ``base_cost``: ``(n,)``, default alpha^2.
+    listed in ``parts`` (indices into ``PARTS``, or ``shape.HEAD`` for the head, whose
+    M_q is the torso's); ``base_cost``: ``(n,)``, default alpha^2.
     """
     pts = np.asarray(points, dtype=np.float64)
     M = np.asarray(world_to_part, dtype=np.float64)
@@ -65,7 +66,7 @@ def point_costs(points: np.ndarray, world_to_part: np.ndarray, parts: np.ndarray
     cost = np.full((m, n), alpha * alpha) if base_cost is None else np.broadcast_to(
         np.minimum(np.asarray(base_cost, dtype=np.float64), alpha * alpha), (m, n)).copy()  # fmt: skip
     for qi in range(k):
-        part = shape.parts[int(parts[qi])]
+        part = shape.part(int(parts[qi]))
         # y_q = M_q(x) y  (paper IV-B)
         local = np.einsum("mij,nj->mni", M[:, qi, :3, :3], pts) + M[:, qi, None, :3, 3]
         d, valid = signed_distance(local, part)  # eq. (7) and the area of interest

@@ -21,6 +21,12 @@ Areas of interest (Fig. 5): the likelihood only uses points whose shape height l
 ``[aoi_lo, aoi_hi]`` and, on the torso, not in the shoulder regions
 (``z > shoulder_z`` and ``|y| > shoulder_y``). Points outside a part's area of interest
 are not associated with that part.
+
+The head (not one of the paper's nine parts): an upright elliptic cylinder riding on the
+torso, in the torso's own frame (``z0`` puts it above the neck), covering the band of the
+head around its widest part; it is scored with the torso (index ``HEAD`` after the nine
+``PARTS``) so that the head's points pin down where the neck is. It uses the same
+eq. (7) as the other parts (no taper).
 """
 
 from __future__ import annotations
@@ -32,7 +38,7 @@ import numpy as np
 from mdcad.model.kinematics import PARTS
 from mdcad.model.subject import BodyDimensions
 
-__all__ = ["PartShape", "ShapeModel", "signed_distance", "PACKED_FIELDS"]
+__all__ = ["PartShape", "ShapeModel", "signed_distance", "PACKED_FIELDS", "HEAD", "HEAD_BAND"]
 
 #: Column order of :meth:`ShapeModel.packed` (the layout the OpenCL kernels read).
 PACKED_FIELDS = (
@@ -43,6 +49,15 @@ PACKED_FIELDS = (
 
 _NO_TAPER = 1e9
 _F_FLOOR = 1e-3
+
+#: Part index of the head in likelihood calls (after the nine ``PARTS``).
+HEAD = 9
+#: The head's scored band: from and to this height above the neck joint (metres for a
+#: 1.75 m subject, scaled with height), around the head's widest part (centre ~0.20).
+HEAD_BAND = (0.14, 0.26)
+#: The head's half-depth (front and back) and half-width, metres at 1.75 m (standard adult
+#: head length ~0.20 m, breadth ~0.155 m).
+HEAD_RADII = (0.100, 0.078)
 
 
 @dataclass(frozen=True)
@@ -72,9 +87,14 @@ class PartShape:
 
 @dataclass(frozen=True)
 class ShapeModel:
-    """The 9 parts' shapes, in ``PARTS`` order."""
+    """The 9 parts' shapes, in ``PARTS`` order, and the head's (``None``: no head).
+
+    The head's shape frame is the torso's (its ``z0`` is its height above the pelvis), so
+    a likelihood scores it with the torso's world-to-part transform.
+    """
 
     parts: tuple[PartShape, ...]
+    head: PartShape | None = None
 
     @classmethod
     def from_dimensions(cls, dims: BodyDimensions) -> ShapeModel:
@@ -98,14 +118,27 @@ class ShapeModel:
             length=lu, k_back=0.40, aoi_lo=0.15 * lu, aoi_hi=0.92 * lu,
         )  # fmt: skip
         lower_leg = PartShape.cylinder(0.052 * s, dims.lower_leg, aoi=(0.1, 0.95))
+        lo, hi = HEAD_BAND
+        head = PartShape(a_front=HEAD_RADII[0] * s, a_back=HEAD_RADII[0] * s, b_left=HEAD_RADII[1] * s,
+                         b_right=HEAD_RADII[1] * s, length=(hi - lo) * s, z0=dims.torso + lo * s)  # fmt: skip
         return cls((torso, upper_arm, lower_arm, upper_arm, lower_arm,
-                    upper_leg, upper_leg, lower_leg, lower_leg))  # fmt: skip
+                    upper_leg, upper_leg, lower_leg, lower_leg), head)  # fmt: skip
 
-    def packed(self) -> np.ndarray:
+    def part(self, q: int) -> PartShape:
+        """The shape of part index ``q``: ``0..8`` (``PARTS``) or ``HEAD``."""
+        if q == HEAD and self.head is not None:
+            return self.head
+        if not 0 <= q < len(self.parts):
+            raise IndexError(f"no part {q} in the shape model (0..{len(self.parts) - 1}"
+                             f"{', HEAD = 9' if self.head is not None else ''})")  # fmt: skip
+        return self.parts[q]
+
+    def packed(self, head: bool = False) -> np.ndarray:
         """``(9, 16)`` float32 table, columns ``PACKED_FIELDS`` (taper heights converted to
-        absolute heights; no taper = 1e9)."""
+        absolute heights; no taper = 1e9); with ``head`` and a head, ``(10, 16)``: the
+        head's row last (index ``HEAD``)."""
         rows = []
-        for p in self.parts:
+        for p in self.parts + ((self.head,) if head and self.head is not None else ()):
             rows.append([p.a_front, p.a_back, p.b_left, p.b_right, p.length, p.z0,
                          p.c_front, p.c_back, p.k_front, p.k_back, p.aoi_lo, p.aoi_hi,
                          p.shoulder_z, p.shoulder_y, 0.0, 0.0])  # fmt: skip
@@ -113,9 +146,11 @@ class ShapeModel:
 
     def scaled(self, radius_scale: float) -> ShapeModel:
         """All half-radii times ``radius_scale`` (body-dimension estimation uses it)."""
-        return ShapeModel(tuple(replace(p, a_front=p.a_front * radius_scale, a_back=p.a_back * radius_scale,
-                                        b_left=p.b_left * radius_scale, b_right=p.b_right * radius_scale)
-                                for p in self.parts))  # fmt: skip
+        def grow(p: PartShape) -> PartShape:
+            return replace(p, a_front=p.a_front * radius_scale, a_back=p.a_back * radius_scale,
+                           b_left=p.b_left * radius_scale, b_right=p.b_right * radius_scale)  # fmt: skip
+
+        return ShapeModel(tuple(grow(p) for p in self.parts), None if self.head is None else grow(self.head))
 
     def __len__(self) -> int:
         return len(self.parts)

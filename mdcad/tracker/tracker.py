@@ -39,7 +39,7 @@ from mdcad.model.kinematics import (
     rigid_inverse,
     torso_frame,
 )
-from mdcad.model.shape import ShapeModel
+from mdcad.model.shape import HEAD, ShapeModel
 from mdcad.model.subject import BodyDimensions
 from mdcad.tracker.apf import anneal
 from mdcad.tracker.body import HeightEstimator, dimensions_from_height, estimate_height
@@ -94,15 +94,18 @@ def make_likelihood(config: TrackerConfig, shape: ShapeModel):
 
 #: Parts scored in the torso partition besides the torso itself: the upper arms and legs
 #: move rigidly with it at their previous angles and pin down the heading and roll that
-#: the nearly elliptic trunk alone leaves loose.
+#: the nearly elliptic trunk alone leaves loose; the head (``HEAD``, in the torso's frame)
+#: pins down where the neck is: without it the trunk slides and rolls sideways almost for
+#: free.
 TORSO_CONTEXT = (1, 3, 5, 6)
-_TORSO_SCORED = (0, *TORSO_CONTEXT)
+_TORSO_SCORED = (0, *TORSO_CONTEXT, HEAD)
 _TORSO_REST = [q for q in range(9) if q not in _TORSO_SCORED]
 
 
 def _torso_world_to_part(torso: np.ndarray, rel: np.ndarray | None = None) -> np.ndarray:
-    """M_q for ``(m, 6)`` torso particles: ``(m, 1, 4, 4)``, or ``(m, 1 + k, 4, 4)`` with the
-    parts whose transforms relative to the torso are ``rel`` ``(k, 4, 4)``."""
+    """M_q for ``(m, 6)`` torso particles: ``(m, 1, 4, 4)``, or ``(m, 2 + k, 4, 4)``: the
+    torso, the parts whose transforms relative to the torso are ``rel`` ``(k, 4, 4)`` and
+    the head (whose shape frame is the torso's), the order of ``_TORSO_SCORED``."""
     R, p = torso_frame(torso)
     W = np.zeros((len(R), 4, 4))
     Rt = np.swapaxes(R, 1, 2)
@@ -111,7 +114,7 @@ def _torso_world_to_part(torso: np.ndarray, rel: np.ndarray | None = None) -> np
         return W[:, None]
     # M_q = (T_t rel_q)^-1 = rel_q^-1 T_t^-1 for every particle and part
     ctx = np.tensordot(W, rigid_inverse(rel), axes=([1], [2])).transpose(0, 2, 3, 1)
-    return np.concatenate([W[:, None], ctx], axis=1)
+    return np.concatenate([W[:, None], ctx, W[:, None]], axis=1)
 
 
 class Tracker:
