@@ -104,8 +104,10 @@ class ShapeModel:
         z0 = -0.07 * s
         top = dims.torso + 0.05 * s
         lt = top - z0
+        # trunk depth 0.23 m at 1.75 m (0.13 H: an adult's chest ~0.14 H, waist ~0.12 H deep);
+        # a trunk thinner than the person's makes the fit turn it towards the cameras' diagonal
         torso = PartShape(
-            a_front=0.105 * s, a_back=0.095 * s, b_left=0.46 * w, b_right=0.46 * w,
+            a_front=0.12 * s, a_back=0.11 * s, b_left=0.46 * w, b_right=0.46 * w,
             length=lt, z0=z0, c_front=0.72 * lt, c_back=0.80 * lt,
             aoi_lo=0.06 * s, aoi_hi=lt,
             shoulder_z=(dims.torso - z0) - 0.10 * s, shoulder_y=0.55 * w,
