@@ -38,7 +38,7 @@ import numpy as np
 from mdcad.model.kinematics import PARTS
 from mdcad.model.subject import BodyDimensions
 
-__all__ = ["PartShape", "ShapeModel", "signed_distance", "PACKED_FIELDS", "HEAD", "HEAD_BAND"]
+__all__ = ["PartShape", "ShapeModel", "signed_distance", "PACKED_FIELDS", "HEAD", "HEAD_BAND", "HEAD_RADII"]
 
 #: Column order of :meth:`ShapeModel.packed` (the layout the OpenCL kernels read).
 PACKED_FIELDS = (
