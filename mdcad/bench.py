@@ -373,12 +373,37 @@ class CountingLikelihood:
         self.evaluations += int(len(world_to_part)) * self._sizes.get(id(ctx), self._n) * len(tuple(parts))
         return out
 
+    def evaluate_limb(self, ctx, name, R_t, root, angles, dims, k=2) -> np.ndarray:
+        inner = getattr(self.inner, "evaluate_limb", None)
+        if inner is None:
+            from mdcad.model.kinematics import PARTITION_PARTS, limb_world_to_part
+
+            return self.evaluate(ctx, limb_world_to_part(name, R_t, root, angles, dims, k),
+                                 PARTITION_PARTS[name][:k])  # fmt: skip
+        out = inner(ctx, name, R_t, root, angles, dims, k)
+        self.calls += 1
+        self.evaluations += int(len(angles)) * self._sizes.get(id(ctx), self._n) * int(k)
+        return out
+
+    def evaluate_torso(self, ctx, torso, rel, parts) -> np.ndarray:
+        inner = getattr(self.inner, "evaluate_torso", None)
+        if inner is None:
+            from mdcad.model.kinematics import torso_world_to_part
+
+            return self.evaluate(ctx, torso_world_to_part(torso, rel), parts)
+        out = inner(ctx, torso, rel, parts)
+        self.calls += 1
+        self.evaluations += int(len(torso)) * self._sizes.get(id(ctx), self._n) * len(tuple(parts))
+        return out
+
 
 @dataclass
 class _Call:
     prepare: int  # index into CapturingLikelihood.prepared
     world_to_part: np.ndarray  # (m, k, 4, 4)
     parts: tuple[int, ...]
+    limb: tuple | None = None  # evaluate_limb's (name, R_t, root, angles, dims, k)
+    torso: tuple | None = None  # evaluate_torso's (torso, rel, parts)
 
 
 @dataclass
@@ -424,6 +449,32 @@ class CapturingLikelihood(CountingLikelihood):
                     self._ctx_ids[id(ctx)], np.array(world_to_part, copy=True), tuple(int(q) for q in parts)
                 )
             )
+        return out
+
+    def evaluate_limb(self, ctx, name, R_t, root, angles, dims, k=2) -> np.ndarray:
+        if getattr(self.inner, "evaluate_limb", None) is None:
+            return super().evaluate_limb(ctx, name, R_t, root, angles, dims, k)
+        out = super().evaluate_limb(ctx, name, R_t, root, angles, dims, k)
+        if self.armed and id(ctx) in self._ctx_ids:
+            from mdcad.model.kinematics import PARTITION_PARTS, limb_world_to_part
+
+            limb = (name, np.array(R_t, copy=True), np.array(root, copy=True), np.array(angles, copy=True),
+                    dims, int(k))  # fmt: skip
+            self.calls_seen.append(_Call(self._ctx_ids[id(ctx)], limb_world_to_part(*limb),
+                                         tuple(PARTITION_PARTS[name][:k]), limb))  # fmt: skip
+        return out
+
+    def evaluate_torso(self, ctx, torso, rel, parts) -> np.ndarray:
+        if getattr(self.inner, "evaluate_torso", None) is None:
+            return super().evaluate_torso(ctx, torso, rel, parts)
+        out = super().evaluate_torso(ctx, torso, rel, parts)
+        if self.armed and id(ctx) in self._ctx_ids:
+            from mdcad.model.kinematics import torso_world_to_part
+
+            call = (np.array(torso, copy=True), None if rel is None else np.array(rel, copy=True),
+                    tuple(int(q) for q in parts))  # fmt: skip
+            self.calls_seen.append(_Call(self._ctx_ids[id(ctx)], torso_world_to_part(call[0], call[1]),
+                                         call[2], torso=call))  # fmt: skip
         return out
 
 
@@ -666,11 +717,19 @@ def compare_likelihoods(
     for call in cap.calls_seen:
         W, parts = call.world_to_part, call.parts
         c_cl = ctx_cl[call.prepare]
-        got = cl.evaluate(c_cl, W, parts)  # warm-up (program build on first use)
+        def run_cl(c_cl=c_cl, W=W, parts=parts, limb=call.limb, torso=call.torso):
+            # the call as the tracker made it: partitions build their transforms on the device
+            if limb is not None:
+                return cl.evaluate_limb(c_cl, *limb)
+            if torso is not None:
+                return cl.evaluate_torso(c_cl, *torso)
+            return cl.evaluate(c_cl, W, parts)
+
+        got = run_cl()  # warm-up (program build on first use)
         wall = []
         for _ in range(max(1, repeats)):
             t0 = time.perf_counter()
-            cl.evaluate(c_cl, W, parts)
+            run_cl()
             wall.append(time.perf_counter() - t0)
         p = cap.prepared[call.prepare]
         s = n_points if p.index is None else len(p.index)
@@ -950,7 +1009,9 @@ def _latency_figures(recv: list[tuple], status: dict | None) -> dict:
     out: dict = {"poses": len(recv)}
     if status is not None:
         out["status"] = {
-            k: status.get(k) for k in ("latency_ms", "fps", "drops", "published", "state") if k in status
+            k: status.get(k)
+            for k in ("latency_ms", "stage_ms", "fps", "drops", "published", "state")
+            if k in status
         }
     if len(recv) < 2:
         return out
@@ -1529,11 +1590,15 @@ def format_markdown(result: dict) -> str:
         if not lat or "error" in lat:
             continue
         st = (lat.get("status") or {}).get("latency_ms") or {}
+        sm = (lat.get("status") or {}).get("stage_ms") or {}
         c = lat.get("client") or {}
+        pd = lat.get("per_datagram") or {}
         rows.append(
             f"| {name} | {lat['poses']} | {_f(c.get('rate_hz'), '.1f')} | {_f(c.get('lost_pct'), '.0f')} | "
+            f"{_f(pd.get('p50_ms'), '.0f')} / {_f(pd.get('p99_ms'), '.0f')} | "
             f"{_f(st.get('p50'), '.0f')} / {_f(st.get('p99'), '.0f')} | {_f(st.get('fuse'), '.0f')} / "
             f"{_f(st.get('track'), '.0f')} / {_f(st.get('publish'), '.0f')} | "
+            f"{_f(sm.get('fuse'), '.1f')} / {_f(sm.get('track'), '.1f')} / {_f(sm.get('publish'), '.1f')} | "
             f"{_f(c.get('relative_p90_ms'), '.0f')} / "
             f"{_f(c.get('relative_p99_ms'), '.0f')} | {_f(c.get('anchored_p99_ms'), '.0f')} | "
             f"{_f(lat.get('daemon_cpu_cores'), '.2f')} |"
@@ -1544,10 +1609,10 @@ def format_markdown(result: dict) -> str:
             f"**Latency of `mdcad run`** ({lat.get('seconds')} s window after "
             f"{lat.get('warmup_s')} s warm-up; ms):",
             "",
-            "| daemon | poses | poses/s | lost % | STATUS p50 / p99 | STATUS mean to end of fuse "
-            "/ track / publish "
+            "| daemon | poses | poses/s | lost % | per datagram p50 / p99 | STATUS p50 / p99 "
+            "| STATUS mean to end of fuse / track / publish | STATUS stage ms fuse / track / publish "
             "| client p90 / p99 above its median | anchored p99 | daemon CPU (cores) |",
-            "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
             *rows,
             "",
         ]

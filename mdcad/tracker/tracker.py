@@ -38,6 +38,7 @@ from mdcad.model.kinematics import (
     rest_pose,
     rigid_inverse,
     torso_frame,
+    torso_world_to_part,
 )
 from mdcad.model.shape import HEAD, ShapeModel
 from mdcad.model.subject import BodyDimensions
@@ -102,21 +103,6 @@ _TORSO_SCORED = (0, *TORSO_CONTEXT, HEAD)
 _TORSO_REST = [q for q in range(9) if q not in _TORSO_SCORED]
 
 
-def _torso_world_to_part(torso: np.ndarray, rel: np.ndarray | None = None) -> np.ndarray:
-    """M_q for ``(m, 6)`` torso particles: ``(m, 1, 4, 4)``, or ``(m, 2 + k, 4, 4)``: the
-    torso, the parts whose transforms relative to the torso are ``rel`` ``(k, 4, 4)`` and
-    the head (whose shape frame is the torso's), the order of ``_TORSO_SCORED``."""
-    R, p = torso_frame(torso)
-    W = np.zeros((len(R), 4, 4))
-    Rt = np.swapaxes(R, 1, 2)
-    W[:, :3, :3], W[:, :3, 3], W[:, 3, 3] = Rt, -(Rt @ p[:, :, None])[:, :, 0], 1.0
-    if rel is None:
-        return W[:, None]
-    # M_q = (T_t rel_q)^-1 = rel_q^-1 T_t^-1 for every particle and part
-    ctx = np.tensordot(W, rigid_inverse(rel), axes=([1], [2])).transpose(0, 2, 3, 1)
-    return np.concatenate([W[:, None], ctx, W[:, None]], axis=1)
-
-
 class Tracker:
     """Tracks one person through a sequence of fused clouds.
 
@@ -172,6 +158,18 @@ class Tracker:
         self.timing["likelihood"] += time.perf_counter() - t0
         return ll
 
+    def _evaluate_torso(self, ctx, torso, rel, parts) -> np.ndarray:
+        """``(m,)`` scores of ``(m, 6)`` torso particles: the torso and the parts riding on
+        it (part -> torso ``rel``); transforms built by the likelihood when it can."""
+        t0 = time.perf_counter()
+        fast = getattr(self.lik, "evaluate_torso", None)
+        if fast is not None:
+            ll = fast(ctx, torso, rel, parts)
+        else:
+            ll = self.lik.evaluate(ctx, torso_world_to_part(torso, rel), parts)
+        self.timing["likelihood"] += time.perf_counter() - t0
+        return ll
+
     def _prepare(self, index, base):
         t0 = time.perf_counter()
         ctx = self.lik.prepare(index, None if base is None else base.astype(np.float32))
@@ -206,8 +204,16 @@ class Tracker:
         parts = PARTITION_PARTS[name]
         dims = self.dims
 
+        limb = getattr(self.lik, "evaluate_limb", None)
+
         def score(p, k=2):
-            return self._evaluate(ctx, limb_world_to_part(name, R_t, root, p, dims, k), parts[:k])
+            t0 = time.perf_counter()
+            if limb is not None:  # transforms built by the likelihood (on the device)
+                ll = limb(ctx, name, R_t, root, p, dims, k)
+            else:
+                ll = self.lik.evaluate(ctx, limb_world_to_part(name, R_t, root, p, dims, k), parts[:k])
+            self.timing["likelihood"] += time.perf_counter() - t0
+            return ll
 
         return score
 
@@ -249,15 +255,16 @@ class Tracker:
         cfg = self.config
         layers = layers or cfg.layers
         x = self.x.copy()
-        # torso partition: scored on the torso and the parts that move rigidly with it at
-        # their previous joint angles (TORSO_CONTEXT); the other parts keep their points
+        # torso partition: scored on the torso, the parts that move rigidly with it at their
+        # previous joint angles (TORSO_CONTEXT) and the head; the other parts keep their points
         sub = self._torso_subset(len(pts))
         T = forward_kinematics(x, self.dims).transforms[0]
         C = self._costs(W=rigid_inverse(T))[_TORSO_REST][:, sub]
         ctx = self._prepare(sub, C.min(axis=0))
         rel = rigid_inverse(T[0]) @ T[list(TORSO_CONTEXT)]  # (k, 4, 4) part -> torso frame
+        rel = np.concatenate([rel, np.eye(4)[None]])  # the head's shape frame is the torso's
         def score(p):
-            return self._evaluate(ctx, _torso_world_to_part(p, rel), _TORSO_SCORED)
+            return self._evaluate_torso(ctx, p, rel, _TORSO_SCORED)
 
         P, est, _ = anneal(self.rng, self.particles["torso"], self._sig["torso"] * self._dt_scale, layers,
                            cfg.layer_decay,
@@ -397,7 +404,7 @@ class Tracker:
         ctx = self._prepare(None, None)
 
         def torso_alone(p):
-            return self._evaluate(ctx, _torso_world_to_part(p), (0,))
+            return self._evaluate_torso(ctx, p, None, (0,))
 
         hyps = []
         for yaw in yaws:
