@@ -40,7 +40,7 @@ from mdcad.model.kinematics import (
     torso_frame,
     torso_world_to_part,
 )
-from mdcad.model.shape import ShapeModel
+from mdcad.model.shape import HEAD, ShapeModel
 from mdcad.model.subject import BodyDimensions
 from mdcad.tracker.apf import anneal
 from mdcad.tracker.body import HeightEstimator, dimensions_from_height, estimate_height
@@ -98,9 +98,11 @@ def make_likelihood(config: TrackerConfig, shape: ShapeModel):
 
 #: Parts scored in the torso partition besides the torso itself: the upper arms and legs
 #: move rigidly with it at their previous angles and pin down the heading and roll that
-#: the nearly elliptic trunk alone leaves loose.
+#: the nearly elliptic trunk alone leaves loose; the head (``HEAD``, in the torso's frame)
+#: pins down where the neck is: without it the trunk slides and rolls sideways almost for
+#: free.
 TORSO_CONTEXT = (1, 3, 5, 6)
-_TORSO_SCORED = (0, *TORSO_CONTEXT)
+_TORSO_SCORED = (0, *TORSO_CONTEXT, HEAD)
 _TORSO_REST = [q for q in range(9) if q not in _TORSO_SCORED]
 
 
@@ -257,13 +259,14 @@ class Tracker:
         cfg = self.config
         layers = layers or cfg.layers
         x = self.x.copy()
-        # torso partition: scored on the torso and the parts that move rigidly with it at
-        # their previous joint angles (TORSO_CONTEXT); the other parts keep their points
+        # torso partition: scored on the torso, the parts that move rigidly with it at their
+        # previous joint angles (TORSO_CONTEXT) and the head; the other parts keep their points
         sub = self._torso_subset(len(pts))
         T = forward_kinematics(x, self.dims).transforms[0]
         C = self._costs(W=rigid_inverse(T))[_TORSO_REST][:, sub]
         ctx = self._prepare(sub, C.min(axis=0))
         rel = rigid_inverse(T[0]) @ T[list(TORSO_CONTEXT)]  # (k, 4, 4) part -> torso frame
+        rel = np.concatenate([rel, np.eye(4)[None]])  # the head's shape frame is the torso's
         def score(p):
             return self._evaluate_torso(ctx, p, rel, _TORSO_SCORED)
 
