@@ -95,8 +95,32 @@ def test_limits_are_enforced():
     c = clamp_to_limits(x)
     assert np.all(c >= LOWER) and np.all(c <= UPPER)
     inside = (x >= LOWER) & (x <= UPPER)
-    np.testing.assert_array_equal(c[inside], x[inside])
+    arm = np.zeros(DOF, bool)
+    arm[[6, 7, 10, 11]] = True  # flexion and abduction: the shoulder coupling may move them
+    np.testing.assert_array_equal(c[inside & ~arm], x[inside & ~arm])
     assert np.all(c[:, 9] >= 0) and np.all(c[:, 17] >= 0)
+    for f, a in ((6, 7), (10, 11)):  # abduction over 95 degrees only with flexion in 0-90 degrees
+        high = c[:, a] > np.radians(95) + 1e-12
+        assert np.all((c[high, f] >= 0) & (c[high, f] <= np.radians(90) + 1e-12))
+        free = (x[:, a] <= np.radians(95)) | ((x[:, f] >= 0) & (x[:, f] <= np.pi / 2))
+        ok = inside[:, f] & inside[:, a] & free
+        np.testing.assert_array_equal(c[ok][:, [f, a]], x[ok][:, [f, a]])  # admissible: untouched
+
+
+def test_shoulder_coupling_keeps_one_cover_and_reaches_a_sideways_raise():
+    """An arm raised sideways over the shoulder with the elbow bent forwards is reachable;
+    its twin with the elbow's hinge turned over (flexion + 180, 180 - abduction) is not."""
+    from mdcad.model.kinematics import constrain_arms
+
+    a = np.radians([[15.0, 125.0, 0.0, 45.0]])
+    assert np.array_equal(constrain_arms(a.copy()), a)
+    down = np.radians([[-20.0, 30.0, 10.0, 40.0]])  # a hanging arm, and its turned-over twin:
+    twin = np.radians([[160.0, 150.0, 10.0, 40.0]])
+    assert np.array_equal(constrain_arms(down.copy()), down)
+    moved = constrain_arms(twin.copy())
+    assert moved[0, 1] == pytest.approx(np.radians(95))  # nearer: abduction back to 95 degrees
+    near = np.radians([[95.0, 150.0, 0.0, 0.0]])  # flexion 5 degrees out: flexion moves instead
+    assert constrain_arms(near.copy())[0, 0] == pytest.approx(np.radians(90))
 
 
 def test_bad_shape_is_refused():

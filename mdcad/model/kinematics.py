@@ -57,6 +57,7 @@ __all__ = [
     "FKResult",
     "forward_kinematics",
     "clamp_to_limits",
+    "constrain_arms",
     "rest_pose",
     "rot_x",
     "rot_y",
@@ -108,11 +109,14 @@ MARKER_JOINTS = {"RW": "rwrist", "LW": "lwrist", "RA": "rankle", "LA": "lankle"}
 
 _D = np.deg2rad
 _INF = np.inf
-#: Joint limits (radians; translation and heading unbounded). Shoulder abduction stops at
-#: 95 degrees: beyond 90 the pair (flexion + 180, 180 - abduction) points the arm the same
-#: way with the elbow's hinge turned over, a second cover of the same arm directions that
-#: would let the filter settle on elbows bending the wrong way. Arms above the shoulder
-#: are reached by flexion up to 180 degrees.
+#: Joint limits (radians; translation and heading unbounded), a box, plus one coupling at
+#: the shoulder (:func:`constrain_arms`): abduction beyond ``SHOULDER_ABD_FREE`` (95 deg)
+#: only while flexion lies in ``SHOULDER_HIGH_FLEX`` (0-90 deg). Beyond 90 deg of abduction
+#: the pair (flexion + 180, 180 - abduction) points the arm the same way with the elbow's
+#: hinge turned over, a second cover that would let the filter settle on elbows bending the
+#: wrong way; the coupling keeps one cover (up to the 85-95 deg band) while an arm raised
+#: sideways over the shoulder, elbow bent forwards, stays reachable (a box stopping
+#: abduction at 95 deg could reach it only with the twist beyond its limit).
 LOWER = np.array(
     [-_INF, -_INF, -_INF, -_INF, _D(-35), _D(-35),
      _D(-80), _D(-30), _D(-95), 0.0,
@@ -122,11 +126,39 @@ LOWER = np.array(
 )  # fmt: skip
 UPPER = np.array(
     [_INF, _INF, _INF, _INF, _D(80), _D(35),
-     _D(180), _D(95), _D(95), _D(155),
-     _D(180), _D(95), _D(95), _D(155),
+     _D(180), _D(180), _D(95), _D(155),
+     _D(180), _D(180), _D(95), _D(155),
      _D(125), _D(70), _D(50), _D(155),
      _D(125), _D(70), _D(50), _D(155)]
 )  # fmt: skip
+
+
+SHOULDER_ABD_FREE = _D(95)
+SHOULDER_HIGH_FLEX = (0.0, _D(90))
+
+
+def constrain_arms(angles: np.ndarray) -> np.ndarray:
+    """Enforce the shoulder coupling on ``(m, 4)`` arm DOF (flexion, abduction, twist, elbow),
+    in place; returns the array. A particle with abduction above ``SHOULDER_ABD_FREE`` and
+    flexion outside ``SHOULDER_HIGH_FLEX`` moves to the nearer admissible point: its
+    flexion into the range, or its abduction down to ``SHOULDER_ABD_FREE``."""
+    a = angles
+    high = a[:, 1] > SHOULDER_ABD_FREE
+    if not high.any():
+        return a
+    f = a[high, 0]
+    lo, hi = SHOULDER_HIGH_FLEX
+    f_in = np.clip(f, lo, hi)
+    bad = f_in != f
+    if not bad.any():
+        return a
+    rows = np.flatnonzero(high)[bad]
+    by_flex = np.abs(f_in[bad] - f[bad])
+    by_abd = a[rows, 1] - SHOULDER_ABD_FREE
+    use_flex = by_flex <= by_abd
+    a[rows[use_flex], 0] = f_in[bad][use_flex]
+    a[rows[~use_flex], 1] = SHOULDER_ABD_FREE
+    return a
 
 
 def rot_x(a: np.ndarray) -> np.ndarray:
@@ -237,8 +269,13 @@ def forward_kinematics(poses: np.ndarray, dims: BodyDimensions) -> FKResult:
 
 
 def clamp_to_limits(poses: np.ndarray) -> np.ndarray:
-    """Enforce the joint limits (``LOWER``/``UPPER``) on ``(m, 22)`` poses; returns a new array."""
-    return np.clip(poses, LOWER, UPPER)
+    """Enforce the joint limits (``LOWER``/``UPPER`` and the shoulder coupling of
+    :func:`constrain_arms`) on ``(m, 22)`` poses; returns a new array."""
+    out = np.clip(np.atleast_2d(np.asarray(poses, dtype=np.float64)), LOWER, UPPER)
+    for arm in (slice(6, 10), slice(10, 14)):
+        sub = out[:, arm].copy()
+        out[:, arm] = constrain_arms(sub)
+    return out.reshape(np.shape(poses)) if np.ndim(poses) == 1 else out
 
 
 def rest_pose(position=(0.0, 0.0, 0.95), yaw: float = 0.0) -> np.ndarray:

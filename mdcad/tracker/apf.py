@@ -69,17 +69,21 @@ def anneal(
     upper: np.ndarray,
     first_noise: bool = True,
     estimate_survival: float = 0.05,
+    constrain: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """Run ``layers`` annealing layers on ``(m, d)`` partition particles.
 
     ``sigmas``: ``(d,)`` standard deviations of the first layer's diffusion (eq. 6); layer l
     uses ``sigmas * decay**l``. ``score``: ``(m, d) -> (m,)`` log-likelihoods. Limits are
-    enforced after every diffusion. Returns the resampled particles ``(m, d)``, the
+    enforced after every diffusion (the box, then ``constrain``, which may move particles
+    in place onto coupled limits). Returns the resampled particles ``(m, d)``, the
     estimate ``(d,)`` (the last layer's particles weighted with the annealing exponent
     that keeps ``estimate_survival`` of them effective) and the estimate's best
     log-likelihood among the particles.
     """
     x = np.array(particles, dtype=np.float64, copy=True)
+    if constrain is not None:
+        constrain(x)
     m, d = x.shape
     est = x.mean(axis=0)
     best = -np.inf
@@ -87,6 +91,8 @@ def anneal(
         if layer > 0 or first_noise:
             x += rng.standard_normal((m, d)) * (np.asarray(sigmas) * decay**layer)
             np.clip(x, lower, upper, out=x)
+            if constrain is not None:
+                constrain(x)
         ll = score(x)
         beta = survival_beta(ll, survival)
         w = normalised_weights(beta * ll)
@@ -94,6 +100,8 @@ def anneal(
             # the estimate: a sharper weighting of the last layer (its best few percent),
             # which keeps joint limits and skewed tempered weights from biasing a mean
             est = normalised_weights(survival_beta(ll, estimate_survival) * ll) @ x
+            if constrain is not None:  # a mean of admissible particles may sit off a coupled limit
+                est = constrain(est[None].copy())[0]
         best = float(ll.max())
         x = x[systematic_resample(rng, w)]
     return x, est, best

@@ -31,6 +31,7 @@ from mdcad.model.kinematics import (
     PARTITION_PARTS,
     PARTITIONS,
     UPPER,
+    constrain_arms,
     forward_kinematics,
     limb_root,
     limb_transforms,
@@ -104,6 +105,8 @@ def make_likelihood(config: TrackerConfig, shape: ShapeModel):
 TORSO_CONTEXT = (1, 3, 5, 6)
 _TORSO_SCORED = (0, *TORSO_CONTEXT, HEAD)
 _TORSO_REST = [q for q in range(9) if q not in _TORSO_SCORED]
+#: Coupled joint limits per partition, beyond the LOWER/UPPER box (the shoulders).
+_CONSTRAIN = {"rarm": constrain_arms, "larm": constrain_arms}
 
 
 class Tracker:
@@ -297,12 +300,13 @@ class Tracker:
             ctx = self._prepare(idx, base[idx])
             score = self._limb_score(name, ctx, R_t[0], root)
             lo, hi = LOWER[dof], UPPER[dof]
+            con = _CONSTRAIN.get(name)
             if init:
-                P, est = self._init_limb(score, lo, hi, layers)
+                P, est = self._init_limb(score, lo, hi, layers, con)
             else:
                 P, est, _ = anneal(self.rng, self.particles[name], self._sig[name] * self._dt_scale, layers,
-                                   cfg.layer_decay,
-                                   cfg.survival, score, lo, hi, first_noise=first_noise)  # fmt: skip
+                                   cfg.layer_decay, cfg.survival, score, lo, hi, first_noise=first_noise,
+                                   constrain=con)  # fmt: skip
             x[dof] = est
             W[list(parts)] = limb_world_to_part(name, R_t[0], root, est[None], self.dims)[0]
             C = self._costs(W=W)
@@ -332,7 +336,7 @@ class Tracker:
             return P, C  # a recent search found nothing better: back off
         dof = list(PARTITIONS[name])
         score = self._limb_score(name, self._prepare(idx, base[idx]), R_t, root)  # the whole reach
-        P2, est2 = self._init_limb(score, lo, hi, cfg.init_layers)
+        P2, est2 = self._init_limb(score, lo, hi, cfg.init_layers, _CONSTRAIN.get(name))
         ll = score(np.stack([x[dof], est2]))
         self.redetections += 1
         if ll[1] > ll[0]:
@@ -345,19 +349,19 @@ class Tracker:
         return P, C
 
     # ------------------------------------------------------------------ initialisation
-    def _init_limb(self, score, lo, hi, layers):
+    def _init_limb(self, score, lo, hi, layers, constrain=None):
         """Coarse (uniform prior) to fine (Gaussian) search of one limb (IV-D, Fig. 9):
         first the upper part alone over the root joint's 3 DOF, then the whole limb."""
         cfg, m, rng = self.config, self.config.particles, self.rng
         span = hi - lo
         P = rng.uniform(lo, hi, size=(m, 4))
-        P, est, _ = anneal(rng, P, span / 6, layers, cfg.layer_decay, cfg.survival,
-                           lambda p: score(p, k=1), lo, hi, first_noise=False)  # fmt: skip
+        P, est, _ = anneal(rng, P, span / 6, layers, cfg.layer_decay, cfg.survival, lambda p: score(p, k=1),
+                           lo, hi, first_noise=False, constrain=constrain)  # fmt: skip
         P[:, 3] = rng.uniform(lo[3], hi[3], size=m)
         P[:, 2] = rng.uniform(lo[2], hi[2], size=m)
         sig = np.array([0.1, 0.1, span[2] / 6, span[3] / 6])
         P, est, _ = anneal(rng, P, sig, layers, cfg.layer_decay, cfg.survival, score, lo, hi,
-                           first_noise=False)
+                           first_noise=False, constrain=constrain)
         return P, est
 
     def _rest_unseen_limbs(self, min_points: int = 15) -> None:
@@ -511,6 +515,8 @@ class Tracker:
             pick = self.rng.random(len(P)) < frac
             P[pick] += step[dof]
             np.clip(P, LOWER[dof], UPPER[dof], out=P)
+            if name in _CONSTRAIN:
+                _CONSTRAIN[name](P)
 
     def _update_velocity(self, before: np.ndarray, dt: float) -> None:
         """Smoothed DOF velocity (per second) from the last two estimates; heading wrapped,
