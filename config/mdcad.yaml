@@ -65,6 +65,8 @@ simulation:                # the simulated rig used when cameras: is empty
   rate_hz: 30.0            # frames per second per camera
   use_subject: true        # give the tracker the simulated person's true body dimensions
                            # (false: it estimates them, as with a real person and no subject.yaml)
+  render_process: true     # render each simulated camera in a child process of its own, as a real
+                           # camera's driver would deliver frames (false: in the daemon's threads)
 
 # The grouping, fusion and tracker sections belong to those stages: every key is optional and
 # defaults to the stage's own default, shown here commented out (uncomment a line to change it).

@@ -177,6 +177,7 @@ class SimulationConfig:
     motion: str = ""  # built-in motion name or a BVH file ("" = the simulator's default)
     rate_hz: float = 30.0
     use_subject: bool = True  # give the tracker the simulated person's true dimensions (as a subject.yaml)
+    render_process: bool = True  # render each simulated camera in a child process (not the daemon's)
 
     def __post_init__(self):
         if not 1 <= self.cameras <= 8:

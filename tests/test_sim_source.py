@@ -106,3 +106,30 @@ def test_bad_options_give_source_errors():
     s = create("simulated", "k0", None)
     with pytest.raises(SourceError, match="not open"):
         s.read()
+
+
+def test_rendering_in_a_child_process_gives_the_same_frames_and_faults_cleanly():
+    """process=True: the renderer process builds the same rig and renders identical frames;
+    a renderer that dies is a SourceError (a camera fault), and reopening starts a new one."""
+    rig = SimulatedRig(cameras=2, seed=3)
+    src = SimulatedSource("k1", rig.camera("k1"), rig=rig, process=True)
+    src.open()
+    try:
+        ref = SimulatedRig(cameras=2, seed=3)
+        for k in range(3):
+            t = float(rig.frame_time("k1", k))
+            got, want = src._renderer.render(t), ref.render("k1", t)
+            assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+        f = src.read(timeout=1.0)
+        assert f is not None and f.depth_m.shape == (480, 640) and f.labels.sum() > 1000
+        src._renderer._proc.kill()  # the renderer dies
+        src._renderer._proc.wait(5)
+        with pytest.raises(SourceError, match="renderer process ended"):
+            for _ in range(3):
+                src.read(timeout=1.0)
+        assert src._renderer is None and src.stats.errors >= 1
+        src.open()  # the capture worker's reconnect
+        assert src.read(timeout=1.0) is not None
+    finally:
+        src.close()
+    assert src._renderer is None

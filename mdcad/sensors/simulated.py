@@ -20,14 +20,29 @@ Two ways to make them::
 
 Options: ``motion`` (name or .bvh path; default the simulator's default), ``seed`` (int, 0),
 ``cameras`` (number of cameras of the rig, 2), ``rate_hz`` (camera rate, 30), ``play`` (the
-rig camera this source plays; default the source's name), ``rig`` (a SimulatedRig to join).
+rig camera this source plays; default the source's name), ``rig`` (a SimulatedRig to join),
+``process`` (bool, default False: render in a child process of its own, see below).
+
+**Rendering in a child process** (``process=True``, what the daemon uses): ray casting two
+640x480 cameras and the sensor model at 30 Hz costs about half a core of NumPy in the
+rendering thread, which in the daemon's process competes with the tracker for the
+interpreter. With ``process`` each source starts one renderer process (``spawn``) that
+builds the same rig (same seed, motion, timing and noise streams, so the frames are
+identical, tested) and renders its camera on request into shared memory; the source
+keeps the pacing and the stamps. Like a real camera's driver, the frames then cost the
+daemon a copy. A renderer that dies or stops answering is a camera fault (``SourceError``);
+reopening the source starts a new one.
 """
 
 from __future__ import annotations
 
 import logging
+import os
 import threading
 import time
+from multiprocessing import shared_memory
+
+import numpy as np
 
 from mdcad.errors import MdcadError, SourceError
 from mdcad.geometry import Camera
@@ -56,6 +71,171 @@ def shared_rig(cameras: int = 2, motion: str | None = None, seed: int = 0, rate_
         return rig
 
 
+#: Seconds a renderer process may take to start (imports, building the rig) and per frame.
+RENDERER_START_S = 60.0
+RENDERER_FRAME_S = 5.0
+
+
+def _renderer_main(camera: str, shm_name: str) -> int:
+    """The renderer process (``python -m mdcad.sensors.simulated --render CAMERA SHM``): reads
+    the rig's parameters (a length-prefixed pickle) from stdin, builds the rig, answers
+    ``ready``; then for each 8-byte capture time renders ``camera`` into the shared memory
+    (depth float32, then labels uint8) and answers ``ok`` or ``error <message>``. End of
+    input or a NaN time ends it."""
+    import pickle
+    import struct
+    import sys
+
+    from mdcad.sim.rig import SimulatedRig
+
+    stdin, stdout = sys.stdin.buffer, sys.stdout.buffer
+
+    def answer(text: str) -> None:
+        stdout.write(text.replace("\n", " ").encode() + b"\n")
+        stdout.flush()
+
+    shm = None
+    try:
+        (size,) = struct.unpack("<Q", stdin.read(8))
+        rig = SimulatedRig(**pickle.loads(stdin.read(size)))
+        cam = rig.camera(camera)
+        rig.prepare(camera)
+        shm = shared_memory.SharedMemory(name=shm_name)
+        try:  # the parent owns the segment: this process's resource tracker must not unlink it
+            from multiprocessing import resource_tracker
+
+            resource_tracker.unregister(shm._name, "shared_memory")
+        except Exception:  # noqa: BLE001 - only a warning at exit would follow
+            pass
+        n = cam.width * cam.height
+        depth = np.ndarray((cam.height, cam.width), np.float32, buffer=shm.buf, offset=0)
+        labels = np.ndarray((cam.height, cam.width), np.uint8, buffer=shm.buf, offset=4 * n)
+        answer("ready")
+        while True:
+            raw = stdin.read(8)
+            if len(raw) < 8:
+                break
+            (t,) = struct.unpack("<d", raw)
+            if t != t:  # NaN: stop
+                break
+            try:
+                d, lab = rig.render(camera, t)
+                depth[...] = d
+                labels[...] = lab
+                answer("ok")
+            except Exception as exc:  # noqa: BLE001 - reported to the source as a camera fault
+                answer(f"error {type(exc).__name__}: {exc}")
+        del depth, labels
+        return 0
+    except (BrokenPipeError, KeyboardInterrupt, struct.error):
+        return 0
+    except Exception as exc:  # noqa: BLE001 - the parent reports it
+        try:
+            answer(f"error {type(exc).__name__}: {exc}")
+        except OSError:
+            pass
+        return 1
+    finally:
+        if shm is not None:
+            shm.close()
+
+
+class _Renderer:
+    """A child process rendering one camera of a rig (see the module docstring)."""
+
+    def __init__(self, name: str, rig, camera: str):
+        import pickle
+        import struct
+        import subprocess
+        import sys
+
+        self.name, self.camera = name, camera
+        cam = rig.camera(camera)
+        self.shape = (cam.height, cam.width)
+        n = cam.width * cam.height
+        params = {"cameras": len(rig.cameras), "motion": rig.motion, "seed": rig.seed, "sensor": rig.sensor,
+                  "rate_hz": rig.rate_hz}  # fmt: skip
+        self._shm = shared_memory.SharedMemory(create=True, size=5 * n)
+        self._proc = None
+        # one thread per renderer: a multithreaded BLAS would spin on the cores the tracker needs
+        env = dict(os.environ)
+        env.update({k: "1" for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")})
+        try:
+            self._proc = subprocess.Popen(
+                [sys.executable, "-m", "mdcad.sensors.simulated", "--render", camera, self._shm.name],
+                stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
+            )  # fmt: skip
+            blob = pickle.dumps(params)
+            self._proc.stdin.write(struct.pack("<Q", len(blob)) + blob)
+            self._proc.stdin.flush()
+            self._expect("ready", RENDERER_START_S)
+        except BaseException:
+            self.close()
+            raise
+        self._depth = np.ndarray(self.shape, np.float32, buffer=self._shm.buf, offset=0)
+        self._labels = np.ndarray(self.shape, np.uint8, buffer=self._shm.buf, offset=4 * n)
+
+    def _died(self) -> SourceError:
+        code = self._proc.poll()
+        err = b""
+        if code is not None and self._proc.stderr is not None:
+            err = self._proc.stderr.read()[-300:]
+        tail = err.decode(errors="replace").strip().splitlines()[-1:] if err else []
+        why = f"exit code {code}" + (f": {tail[0]}" if tail else "")
+        return SourceError(self.name, f"simulated renderer process ended ({why})")
+
+    def _expect(self, what: str, timeout: float) -> None:
+        import select
+
+        out = self._proc.stdout
+        ready, _, _ = select.select([out], [], [], timeout)
+        if not ready:
+            if self._proc.poll() is not None:
+                raise self._died()
+            raise SourceError(self.name, f"simulated renderer gave no answer within {timeout:g} s")
+        line = out.readline().decode(errors="replace").strip()
+        if not line:
+            self._proc.wait(1.0)
+            raise self._died()
+        if line != what:
+            raise SourceError(self.name, f"simulated renderer failed: {line.removeprefix('error ')}")
+
+    def render(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(h, w)`` depth (metres) and labels of the frame at ``t``, copied out."""
+        import struct
+
+        try:
+            self._proc.stdin.write(struct.pack("<d", float(t)))
+            self._proc.stdin.flush()
+        except (OSError, ValueError):
+            raise self._died() from None
+        self._expect("ok", RENDERER_FRAME_S)
+        return self._depth.copy(), self._labels.copy()
+
+    def close(self) -> None:
+        proc, self._proc = self._proc, None
+        if proc is not None:
+            try:
+                proc.stdin.close()  # end of input: the renderer returns
+            except OSError:
+                pass
+            try:
+                proc.wait(0.5)
+            except Exception:  # noqa: BLE001 - subprocess.TimeoutExpired
+                proc.kill()
+                proc.wait(1.0)
+            for f in (proc.stdout, proc.stderr):
+                if f is not None:
+                    f.close()
+        self.__dict__.pop("_depth", None)
+        self.__dict__.pop("_labels", None)
+        try:
+            self._shm.close()
+            self._shm.unlink()
+        except (FileNotFoundError, BufferError):
+            pass
+
+
 @register
 class SimulatedSource(Source):
     """One live camera of a simulated rig (see the module docstring for options and stamps)."""
@@ -66,6 +246,8 @@ class SimulatedSource(Source):
         super().__init__(name, camera, **options)
         self._rig = options.get("rig")
         self._play = str(options.get("play", name))
+        self._process = bool(options.get("process", False))
+        self._renderer: _Renderer | None = None
         self._next = 0
         self._lock = threading.Lock()
 
@@ -95,8 +277,12 @@ class SimulatedSource(Source):
             )
         if self.camera is None:
             self.camera = self._rig.camera(self._play)
-        for c in self._rig.cameras:  # the one-off work of the whole rig, before its clock starts
-            self._rig.prepare(c.name)
+        if self._process:
+            if self._renderer is None:
+                self._renderer = _Renderer(self.name, self._rig, self._play)
+        else:
+            for c in self._rig.cameras:  # the one-off work of the whole rig, before its clock starts
+                self._rig.prepare(c.name)
         now = self._rig.now()  # starts the common clock on the first open
         # first frame: the next one due from now on
         phase, period = self._rig.camera_clock(self._play)
@@ -126,7 +312,12 @@ class SimulatedSource(Source):
                 self.stats.dropped += k - self._next
                 t = float(rig.frame_time(cam, k))
             try:
-                depth, labels = rig.render(cam, t)
+                depth, labels = self._renderer.render(t) if self._renderer is not None else rig.render(cam, t)
+            except SourceError as exc:
+                self.stats.errors += 1
+                self.stats.last_error = exc.problem
+                self._close_renderer()
+                raise
             except Exception as exc:  # a rendering fault is a camera fault, not a crash
                 self.stats.errors += 1
                 self.stats.last_error = str(exc)
@@ -137,5 +328,19 @@ class SimulatedSource(Source):
             return Frame(camera=self.name, seq=k, t=t, host_ts=time.monotonic(), device_ts=t + offset,
                          depth_m=depth, labels=labels)  # fmt: skip
 
+    def _close_renderer(self) -> None:
+        r, self._renderer = self._renderer, None
+        if r is not None:
+            r.close()
+
     def close(self) -> None:
         self._online = False
+        self._close_renderer()
+
+
+if __name__ == "__main__":
+    import sys
+
+    if len(sys.argv) == 4 and sys.argv[1] == "--render":
+        sys.exit(_renderer_main(sys.argv[2], sys.argv[3]))
+    sys.exit("usage: python -m mdcad.sensors.simulated --render CAMERA SHARED_MEMORY")

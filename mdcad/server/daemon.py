@@ -84,7 +84,7 @@ def build_pipeline(cfg: Config) -> PipelineParts:
             if exc.path is not None:
                 raise
             raise ConfigError(cfg.path, f"simulation.{exc.key}", exc.problem) from exc
-        cameras, sources = list(sim.cameras), sim.sources()
+        cameras, sources = list(sim.cameras), sim.sources(process=s.render_process)
         subject = sim.subject if s.use_subject else None
     else:
         from mdcad.recording import load_rig

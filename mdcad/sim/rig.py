@@ -234,14 +234,15 @@ class SimulatedRig:
         """Current time on the common clock (s); starts the clock if needed."""
         return time.monotonic() - self.start()
 
-    def source(self, name: str):
-        """A live :class:`~mdcad.sensors.simulated.SimulatedSource` playing camera ``name``."""
+    def source(self, name: str, process: bool = False):
+        """A live :class:`~mdcad.sensors.simulated.SimulatedSource` playing camera ``name``
+        (``process``: rendered in a child process of its own)."""
         from mdcad.sensors.simulated import SimulatedSource
 
-        return SimulatedSource(name, self.camera(name), rig=self)
+        return SimulatedSource(name, self.camera(name), rig=self, process=process)
 
-    def sources(self) -> list:
-        return [self.source(c.name) for c in self.cameras]
+    def sources(self, process: bool = False) -> list:
+        return [self.source(c.name, process) for c in self.cameras]
 
     def describe(self) -> dict:
         """The simulation's parameters (written to ``simulation.yaml`` of a recording)."""
