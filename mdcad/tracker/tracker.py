@@ -143,6 +143,7 @@ class Tracker:
         self.heading_switches = 0
         self._last_t: float | None = None
         self._vel: np.ndarray | None = None  # (22,) smoothed DOF velocity, per second
+        self._cost_cache: tuple | None = None  # (frame, W, C) of the last part_costs call
         self._walk: deque = deque()  # (t, pelvis x, y) of the last second
         self._dt_scale = 1.0
         self._rival: dict | None = None
@@ -188,9 +189,14 @@ class Tracker:
         (or for its world-to-part transforms ``W`` ``(9, 4, 4)``)."""
         if W is None:
             W = forward_kinematics(x, self.dims).world_to_part()[0]
+        cached = self._cost_cache
+        if cached is not None and cached[0] == self.frames and np.array_equal(cached[1], W):
+            return cached[2]  # the same pose on the same frame's points (read-only)
         t0 = time.perf_counter()
         C = self.lik.part_costs(W)
         self.timing["likelihood"] += time.perf_counter() - t0
+        C.flags.writeable = False
+        self._cost_cache = (self.frames, np.array(W, copy=True), C)
         return C
 
     def _head_cost(self, pts, x) -> np.ndarray:
