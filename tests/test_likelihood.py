@@ -541,3 +541,39 @@ def test_loader_prefers_the_installed_copy(tmp_path, monkeypatch):
     assert kernels.cl_dir() == tmp_path / "cl"
     shutil.rmtree(tmp_path / "cl")
     assert kernels.cl_dir() == kernels._SOURCE_TREE_CL
+
+
+def test_a_kernel_cache_race_is_retried_and_a_compile_error_is_not():
+    """PoCL's kernel cache can lose a temporary file to another process building the same
+    program: that build is retried; a real compile error is raised at once."""
+
+    class Error(Exception):
+        pass
+
+    class FakeCL:
+        def __init__(self, failures):
+            self.Error, self.failures, self.builds = Error, list(failures), 0
+
+        def Program(self, context, source):  # noqa: N802 - pyopencl's name
+            fake = self
+
+            class P:
+                def build(self, options=()):
+                    fake.builds += 1
+                    if fake.failures:
+                        raise Error(fake.failures.pop(0))
+                    return "built"
+
+            return P()
+
+    race = "error: <invalid loc>: unable to rename temporary '/x.tmp' to output file '/x.cl'"
+    cl = FakeCL([race, race])
+    assert kernels._build_retrying(cl, None, "src", []) == "built" and cl.builds == 3
+    cl = FakeCL(["error: use of undeclared identifier 'x'"])
+    with pytest.raises(Error, match="undeclared"):
+        kernels._build_retrying(cl, None, "src", [])
+    assert cl.builds == 1
+    cl = FakeCL([race] * 5)
+    with pytest.raises(Error, match="rename temporary"):
+        kernels._build_retrying(cl, None, "src", [])
+    assert cl.builds == kernels.BUILD_RETRIES

@@ -189,7 +189,9 @@ def probe(device) -> str | None:
         with warnings.catch_warnings():  # compiler chatter stays hidden
             warnings.simplefilter("ignore")
             src = "__kernel void twice(__global float *a) { a[get_global_id(0)] *= 2.0f; }"
-            prg = cl.Program(ctx, src).build()
+            from mdcad.likelihood.kernels import _build_retrying
+
+            prg = _build_retrying(cl, ctx, src, [])
         q = cl.CommandQueue(ctx)
         a = np.arange(4, dtype=np.float32)
         buf = cl.Buffer(ctx, cl.mem_flags.READ_WRITE | cl.mem_flags.COPY_HOST_PTR, hostbuf=a)

@@ -21,6 +21,7 @@ import importlib.resources
 import logging
 import os
 import threading
+import time
 import warnings
 from collections.abc import Mapping
 from pathlib import Path
@@ -95,6 +96,29 @@ def _describe(device) -> str:
         return repr(device)
 
 
+#: PoCL's on-disk kernel cache can lose a temporary file to a concurrent writer (another
+#: process building the same program); such a build is retried.
+TRANSIENT_BUILD_ERRORS = ("unable to rename temporary",)
+BUILD_RETRIES = 3
+
+
+def is_transient_build_error(text: str) -> bool:
+    """Whether a build error is a kernel-cache race worth retrying (not a compile error)."""
+    return any(t in text for t in TRANSIENT_BUILD_ERRORS)
+
+
+def _build_retrying(cl, context, source: str, options):
+    for attempt in range(BUILD_RETRIES):
+        try:
+            return cl.Program(context, source).build(options=options)
+        except cl.Error as exc:
+            if attempt == BUILD_RETRIES - 1 or not is_transient_build_error(str(exc)):
+                raise
+            log.info("OpenCL build hit a kernel-cache race (%s); retrying", str(exc).splitlines()[-1][:120])
+            time.sleep(0.05 * (attempt + 1))
+    raise AssertionError("unreachable")  # pragma: no cover
+
+
 def build_program(context, name: str, defines: Mapping[str, Any] | None = None):
     """Build (or fetch from the cache) the program of file ``name`` with ``defines``.
 
@@ -118,7 +142,7 @@ def build_program(context, name: str, defines: Mapping[str, Any] | None = None):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            prg = cl.Program(context, source).build(options=options)
+            prg = _build_retrying(cl, context, source, options)
         except cl.Error as exc:
             text = str(exc)
             err = CLError(f"building OpenCL program {directory / name} failed on {devices} "
