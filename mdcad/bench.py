@@ -286,6 +286,29 @@ def machine_info() -> dict:
     }
 
 
+#: The fixed single-threaded NumPy workload of :func:`machine_speed` (what it took, in ms,
+#: on this project's 2-core machine at its usual speed is in docs/benchmarks.md).
+SPEED_PROBE = "20 x (sin + sqrt + sort of 200 000 float64, 150 x 150 matmul)"
+
+
+def machine_speed(repeats: int = 5) -> dict:
+    """Milliseconds of a fixed single-threaded NumPy workload (``SPEED_PROBE``), median and
+    spread of ``repeats``: the same code runs slower when the machine is (a shared virtual
+    machine can run at half its speed for minutes with nothing else running), so figures
+    from different runs are compared together with this one."""
+    rng = np.random.default_rng(0)
+    a = rng.random(200_000)
+    m = rng.random((150, 150))
+    times = []
+    for _ in range(max(1, repeats)):
+        t0 = time.perf_counter()
+        for _ in range(20):
+            np.sort(np.sqrt(np.sin(a) + 1.0))
+            m @ m
+        times.append(1e3 * (time.perf_counter() - t0))
+    return stats(times)
+
+
 def _code_version() -> dict:
     """The commit of the checkout the package runs from, and whether its tracked files differ."""
     root = Path(__file__).resolve().parents[1]
@@ -1156,6 +1179,7 @@ def run_benchmark(cfg: BenchConfig, progress: Callable[[str], None] = lambda s: 
         "machine": machine_info(),
         "code": _code_version(),
         "load": {"before": _load()},
+        "speed_probe_ms": {"before": machine_speed()},
         "skipped": [],
     }
     t_all = time.perf_counter()
@@ -1207,6 +1231,7 @@ def run_benchmark(cfg: BenchConfig, progress: Callable[[str], None] = lambda s: 
     else:
         result["skipped"].append("sweep")
     result["load"]["after"] = _load()
+    result["speed_probe_ms"]["after"] = machine_speed()
     result["wall_s"] = time.perf_counter() - t_all
     result["targets"] = evaluate_targets(result)
     return result
@@ -1347,6 +1372,12 @@ def _latency_lines(lat: dict, title: str) -> list[str]:
     return lines
 
 
+def _speed_line(result: dict) -> str:
+    sp = result.get("speed_probe_ms") or {}
+    parts = [f"{k} {v['median']:.0f} ms" for k, v in sp.items() if isinstance(v, dict) and v.get("median")]
+    return f"machine speed probe ({SPEED_PROBE}; lower is faster): " + (", ".join(parts) or "n/a")
+
+
 def format_report(result: dict) -> str:
     """The result as a plain-text table (what ``mdcad bench`` prints)."""
     m = result["machine"]
@@ -1357,6 +1388,7 @@ def format_report(result: dict) -> str:
         f"OpenCL: {'; '.join(m['opencl_platforms'])}",
         f"load average (1/5/15 min) before {result['load'].get('before')}, "
         f"after {result['load'].get('after')}",
+        _speed_line(result),
     ]
     e = result.get("end_to_end")
     if e:
@@ -1509,7 +1541,7 @@ def format_markdown(result: dict) -> str:
         f"pyopencl {m['pyopencl']}; OpenCL: {'; '.join(m['opencl_platforms'])}. Load average (1/5/15 min) "
         f"before {result['load'].get('before')}, after {result['load'].get('after')}; "
         f"{result.get('wall_s', 0):.0f} s "
-        "in all.",
+        f"in all. The {_speed_line(result)}.",
         "",
     ]
     e = result.get("end_to_end")

@@ -295,3 +295,10 @@ def test_tiny_run_has_the_documented_json_structure(tmp_path):
 
 def run_benchmark_quiet(cfg):
     return bench.run_benchmark(cfg)
+
+
+def test_machine_speed_probe_reports_a_spread_of_the_repeats():
+    from mdcad.bench import machine_speed
+
+    sp = machine_speed(repeats=3)
+    assert sp["n"] == 3 and 0 < sp["min"] <= sp["median"] <= sp["max"]
