@@ -83,11 +83,17 @@ def _renderer_main(camera: str, shm_name: str) -> int:
     (depth float32, then labels uint8) and answers ``ok`` or ``error <message>``. End of
     input or a NaN time ends it."""
     import pickle
+    import signal
     import struct
     import sys
 
     from mdcad.sim.rig import SimulatedRig
 
+    # A stop (systemd's SIGTERM to the whole unit, Ctrl-C in a terminal, a hangup) is the
+    # daemon's to handle: it closes this process's input when its source closes, and a parent
+    # that dies closes it too. So the camera keeps delivering while the daemon shuts down.
+    for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_IGN)
     stdin, stdout = sys.stdin.buffer, sys.stdout.buffer
 
     def answer(text: str) -> None:
