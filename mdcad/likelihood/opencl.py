@@ -220,7 +220,7 @@ class OpenCLLikelihood:
             raise CLError(f"cannot open OpenCL device {self.device.name.strip()}: {exc}") from exc
         self._alpha2 = np.float32(params.alpha**2)
         self._scale = -1.0 / (2.0 * params.sigma**2)  # eq. (8) in log space
-        self._variants: dict[tuple[int, ...], tuple] = {}
+        self._variants: dict[tuple[int, ...], dict] = {}
         self._m_cap = 0
         self._out_cap = 0
         self._assoc_cap = 0
@@ -274,16 +274,22 @@ class OpenCLLikelihood:
                 self.context, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR, hostbuf=consts
             )
             knl.set_arg(2, sbuf)
-            limb = None
-            if len(parts) <= 2:
-                limb = cl.Kernel(prg, "limb_cost_sums")
-                limb.set_arg(2, sbuf)
-            torso = cl.Kernel(prg, "torso_cost_sums")
-            torso.set_arg(2, sbuf)
-            # kernel, shape constants, last scalar/buffer args; then the same for the limb and torso kernels
-            v = [knl, sbuf, {}, limb, {}, torso, {}]
+            v = {"shape": sbuf, "point": (knl, {})}  # kind -> (kernel, the arguments last set)
+            names = {"limb": "limb_cost_sums", "torso": "torso_cost_sums"} if len(parts) <= 2 else {
+                "torso": "torso_cost_sums"}  # fmt: skip
+            for kind, fn in names.items():
+                k = cl.Kernel(prg, fn)
+                k.set_arg(2, sbuf)
+                v[kind] = (k, {})
             self._variants[parts] = v
         return v
+
+    def _forget_args(self) -> None:
+        """Buffers were replaced: every kernel's arguments are set again on its next launch."""
+        for v in self._variants.values():
+            for kind, item in v.items():
+                if kind != "shape":
+                    item[1].clear()
 
     def _grow_particles(self, m: int, k: int) -> None:
         need = m * k
@@ -293,8 +299,7 @@ class OpenCLLikelihood:
         self._xf_host = np.zeros((cap, 16), dtype=np.float32)
         self._xf_buf = self._cl.Buffer(self.context, self._cl.mem_flags.READ_ONLY, size=cap * 64)
         self._m_cap = cap
-        for v in self._variants.values():
-            v[2].clear()
+        self._forget_args()
 
     def _grow_out(self, n: int) -> None:
         if n <= self._out_cap:
@@ -303,8 +308,7 @@ class OpenCLLikelihood:
         self._out_host = np.zeros(cap, dtype=np.float32)
         self._out_buf = self._cl.Buffer(self.context, self._cl.mem_flags.WRITE_ONLY, size=cap * 4)
         self._out_cap = cap
-        for v in self._variants.values():
-            v[2].clear()
+        self._forget_args()
 
     # ------------------------------------------------------------------ points
 
@@ -392,46 +396,14 @@ class OpenCLLikelihood:
         ``world_to_part``: ``(m, k, 4, 4)`` M_q(x) of the ``k`` parts listed in ``parts``
         (indices into ``PARTS`` or ``HEAD`` of ``mdcad.model.shape``, each once).
         """
-        cl = self._cl
-        if not isinstance(ctx, PreparedPoints) or ctx.owner() is not self:
-            raise ValueError("ctx must come from this likelihood's prepare()")
+        self._check_ctx(ctx)
         parts = tuple(int(q) for q in np.atleast_1d(np.asarray(parts)))
         k = len(parts)
         known = len(self._classes)  # the nine PARTS, and HEAD when the shape has a head
         if not 1 <= k <= len(PARTS) or len(set(parts)) != k or min(parts) < 0 or max(parts) >= known:
             raise ValueError(f"parts must be 1..9 distinct indices into PARTS (or HEAD), got {parts}")
         m, xf = self._transforms(world_to_part, ctx.origin, k)
-        if m == 0 or ctx.n == 0:
-            return np.zeros(m)
-        t = self.tuning
-        L = t.local_size
-        m_pad = -(-m // L) * L
-        n_chunks = -(-ctx.nvec // t.chunk_vecs)
-        self._grow_out(n_chunks * m_pad)
-        knl, _, last = self._variant(parts)[:3]
-        if last.get("pts") is not ctx.buffer:
-            knl.set_arg(0, ctx.buffer)
-            last["pts"] = ctx.buffer
-        if last.get("xf") is not self._xf_buf or last.get("out") is not self._out_buf:
-            knl.set_arg(1, self._xf_buf)
-            knl.set_arg(3, self._out_buf)
-            last["xf"], last["out"] = self._xf_buf, self._out_buf
-        dims = (m, m_pad, ctx.nvec)
-        if last.get("dims") != dims:
-            knl.set_arg(4, np.int32(m))
-            knl.set_arg(5, np.int32(m_pad))
-            knl.set_arg(6, np.int32(ctx.nvec))
-            last["dims"] = dims
-        out = self._out_host[: n_chunks * m_pad]
-        try:
-            cl.enqueue_copy(self.queue, self._xf_buf, xf, is_blocking=False)
-            cl.enqueue_nd_range_kernel(self.queue, knl, (n_chunks, m_pad), (1, L))
-            cl.enqueue_copy(self.queue, out, self._out_buf, is_blocking=True)
-        except cl.Error as exc:
-            raise CLError(f"OpenCL likelihood failed on {self.device.name.strip()} (m={m}, parts={parts}, "
-                          f"points={ctx.n}): {exc}") from exc  # fmt: skip
-        sums = out.reshape(n_chunks, m_pad)[:, :m].sum(axis=0, dtype=np.float64)
-        return sums * self._scale
+        return self._launch(ctx, parts, "point", self._xf_buf, xf, m, f"parts={parts}")
 
     def evaluate_limb(self, ctx: PreparedPoints, name: str, R_t: np.ndarray, root: np.ndarray,
                       angles: np.ndarray, dims, k: int = 2) -> np.ndarray:
@@ -455,7 +427,8 @@ class OpenCLLikelihood:
         host[0:3, 3] = np.asarray(root, dtype=np.float64) - ctx.origin
         host[3] = (LIMB_SIDE[name], 1.0 if arm else -1.0, dims.upper_arm if arm else dims.upper_leg, 0.0)
         host[4:] = a
-        return self._launch_param(ctx, tuple(PARTITION_PARTS[name][:k]), 3, host, m, f"limb={name}")
+        parts = tuple(PARTITION_PARTS[name][:k])
+        return self._launch(ctx, parts, "limb", self._ang_buf, host, m, f"limb={name}")
 
     def evaluate_torso(self, ctx: PreparedPoints, torso: np.ndarray, rel: np.ndarray | None,
                        parts) -> np.ndarray:
@@ -487,7 +460,7 @@ class OpenCLLikelihood:
         per[:, 0:3] = x[:, 0:3] - ctx.origin
         per[:, 3:6] = x[:, 3:6]
         per[:, 6:8] = 0.0
-        return self._launch_param(ctx, parts, 5, host, m, "torso")
+        return self._launch(ctx, parts, "torso", self._ang_buf, host, m, "torso")
 
     def _check_ctx(self, ctx) -> None:
         if not isinstance(ctx, PreparedPoints) or ctx.owner() is not self:
@@ -502,9 +475,10 @@ class OpenCLLikelihood:
             self._ang_buf = self._cl.Buffer(self.context, flags, size=self._ang_cap * 16)
         return self._ang_host[:rows]
 
-    def _launch_param(self, ctx: PreparedPoints, parts: tuple[int, ...], which: int, host: np.ndarray, m: int,
-                      what: str) -> np.ndarray:  # fmt: skip
-        """Run the limb (``which`` = 3) or torso (5) kernel of ``parts`` on ``host`` rows."""
+    def _launch(self, ctx: PreparedPoints, parts: tuple[int, ...], kind: str, in_buf, host: np.ndarray,
+                m: int, what: str) -> np.ndarray:  # fmt: skip
+        """Upload ``host`` to ``in_buf``, run the ``kind`` kernel ("point", "limb", "torso") of
+        ``parts`` over ``m`` particles and return their log-likelihoods ``(m,)`` (eq. 8)."""
         cl = self._cl
         if m == 0 or ctx.n == 0:
             return np.zeros(m)
@@ -513,24 +487,23 @@ class OpenCLLikelihood:
         m_pad = -(-m // L) * L
         n_chunks = -(-ctx.nvec // t.chunk_vecs)
         self._grow_out(n_chunks * m_pad)
-        v = self._variant(parts)
-        knl, last = v[which], v[which + 1]
+        knl, last = self._variant(parts)[kind]
         if last.get("pts") is not ctx.buffer:
             knl.set_arg(0, ctx.buffer)
             last["pts"] = ctx.buffer
-        if last.get("ang") is not self._ang_buf or last.get("out") is not self._out_buf:
-            knl.set_arg(1, self._ang_buf)
+        if last.get("in") is not in_buf or last.get("out") is not self._out_buf:
+            knl.set_arg(1, in_buf)
             knl.set_arg(3, self._out_buf)
-            last["ang"], last["out"] = self._ang_buf, self._out_buf
-        dims_key = (m, m_pad, ctx.nvec)
-        if last.get("dims") != dims_key:
+            last["in"], last["out"] = in_buf, self._out_buf
+        dims = (m, m_pad, ctx.nvec)
+        if last.get("dims") != dims:
             knl.set_arg(4, np.int32(m))
             knl.set_arg(5, np.int32(m_pad))
             knl.set_arg(6, np.int32(ctx.nvec))
-            last["dims"] = dims_key
+            last["dims"] = dims
         out = self._out_host[: n_chunks * m_pad]
         try:
-            cl.enqueue_copy(self.queue, self._ang_buf, host, is_blocking=False)
+            cl.enqueue_copy(self.queue, in_buf, host, is_blocking=False)
             cl.enqueue_nd_range_kernel(self.queue, knl, (n_chunks, m_pad), (1, L))
             cl.enqueue_copy(self.queue, out, self._out_buf, is_blocking=True)
         except cl.Error as exc:
