@@ -119,19 +119,24 @@ static inline float lane_sum(const floatV acc)
     }                                                                               \
     out[out_index] = lane_sum(acc);
 
+/* Every kernel's start: the point planes, this work-item's chunk c and particle p (padding
+ * particles p >= m return at once). */
+#define WORK_ITEM                                               \
+    __global const floatV *restrict px = pts;                   \
+    __global const floatV *restrict py = pts + nvec;            \
+    __global const floatV *restrict pz = pts + 2 * nvec;        \
+    __global const floatV *restrict base = pts + 3 * nvec;      \
+    const int c = get_global_id(0);                             \
+    const int p = get_global_id(1);                             \
+    if (p >= m)                                                 \
+        return;
+
 #define PART_XF(q) xf[p * NPARTS + (q)]
 __kernel void point_cost_sums(__global const floatV *restrict pts, __global const float16 *restrict xf,
                               __global const float16 *restrict shape, __global float *restrict out,
                               const int m, const int m_pad, const int nvec)
 {
-    __global const floatV *restrict px = pts;
-    __global const floatV *restrict py = pts + nvec;
-    __global const floatV *restrict pz = pts + 2 * nvec;
-    __global const floatV *restrict base = pts + 3 * nvec;
-    const int c = get_global_id(0);
-    const int p = get_global_id(1);
-    if (p >= m)
-        return;
+    WORK_ITEM
     CHUNK_SUM(c * m_pad + p)
 }
 #undef PART_XF
@@ -153,14 +158,7 @@ __kernel void limb_cost_sums(__global const floatV *restrict pts, __global const
                              __global const float16 *restrict shape, __global float *restrict out,
                              const int m, const int m_pad, const int nvec)
 {
-    __global const floatV *restrict px = pts;
-    __global const floatV *restrict py = pts + nvec;
-    __global const floatV *restrict pz = pts + 2 * nvec;
-    __global const floatV *restrict base = pts + 3 * nvec;
-    const int c = get_global_id(0);
-    const int p = get_global_id(1);
-    if (p >= m)
-        return;
+    WORK_ITEM
     const float4 r0 = ang[0], r1 = ang[1], r2 = ang[2], lc = ang[3], a = ang[4 + p];
     const float s = lc.x;
     const float cb = cos(a.x), sb = -sin(a.x);
@@ -211,14 +209,7 @@ __kernel void torso_cost_sums(__global const floatV *restrict pts, __global cons
                               __global const float16 *restrict shape, __global float *restrict out,
                               const int m, const int m_pad, const int nvec)
 {
-    __global const floatV *restrict px = pts;
-    __global const floatV *restrict py = pts + nvec;
-    __global const floatV *restrict pz = pts + 2 * nvec;
-    __global const floatV *restrict base = pts + 3 * nvec;
-    const int c = get_global_id(0);
-    const int p = get_global_id(1);
-    if (p >= m)
-        return;
+    WORK_ITEM
     const float4 a = ang[3 * (NPARTS - 1) + 2 * p], b = ang[3 * (NPARTS - 1) + 2 * p + 1];
     const float cy = cos(a.w), sy = sin(a.w), cp = cos(b.x), sp = sin(b.x), cr = cos(b.y), sr = sin(b.y);
     /* rows of R^T = columns of R */
