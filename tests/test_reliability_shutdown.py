@@ -201,6 +201,19 @@ def _oni_available() -> bool:
         return False
 
 
+def _wait_cameras_online(sub, n: int, frames: int = 25, timeout: float = 30.0) -> dict:
+    """STATUS ``cameras`` once ``n`` cameras are online with more than ``frames`` frames each
+    (absent until the pipeline is built), or the last seen after ``timeout`` s."""
+    end = time.monotonic() + timeout
+    cams: dict = {}
+    while time.monotonic() < end:
+        cams = (sub.status() or {}).get("cameras", {})
+        if len(cams) == n and all(c["state"] == "online" and c["frames"] > frames for c in cams.values()):
+            break
+        time.sleep(0.3)
+    return cams
+
+
 def test_sigterm_while_playing_oni_files_through_openni2_and_restart(tmp_path, shared_data):
     """Two `oni` cameras looping the shared rerecorded.oni through OpenNI2's OniFile driver: SIGTERM
     mid-playback, after the files were reopened (more than one pass of 20 frames), exits 0 within 2 s
@@ -230,15 +243,9 @@ def test_sigterm_while_playing_oni_files_through_openni2_and_restart(tmp_path, s
             d.answers()
             sub = Subscriber(d.port)
             sub.handshake(timeout=30.0)
-            end = time.monotonic() + 30
-            st = None
-            while time.monotonic() < end:
-                st = sub.status()
-                cams = (st or {}).get("cameras", {})  # absent until the pipeline is built
-                if len(cams) == 2 and all(c["state"] == "online" and c["frames"] > 25 for c in cams.values()):
-                    break
-                time.sleep(0.3)
-            assert len(cams) == 2 and all(c["state"] == "online" for c in cams.values()), (st, d.log[-2000:])
+            cams = _wait_cameras_online(sub, 2)
+            online = all(c["state"] == "online" for c in cams.values())
+            assert len(cams) == 2 and online, (cams, d.log[-2000:])
             sub.close()
             rc, dt = d.terminate(f"oni playback (run {run})")
         finally:
@@ -281,15 +288,7 @@ def test_sigterm_with_a_live_openni2_device_and_an_oni_file_then_restart(tmp_pat
             d.answers()
             sub = Subscriber(d.port)
             sub.handshake(timeout=30.0)
-            end = time.monotonic() + 30
-            cams_st: dict = {}
-            while time.monotonic() < end:
-                cams_st = (sub.status() or {}).get("cameras", {})
-                if len(cams_st) == 2 and all(
-                    c["state"] == "online" and c["frames"] > 25 for c in cams_st.values()
-                ):
-                    break
-                time.sleep(0.3)
+            cams_st = _wait_cameras_online(sub, 2)
             assert len(cams_st) == 2 and all(c["state"] == "online" for c in cams_st.values()), (
                 cams_st,
                 d.log[-2000:],
