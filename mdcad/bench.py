@@ -397,24 +397,13 @@ class CountingLikelihood:
         return out
 
     def evaluate_limb(self, ctx, name, R_t, root, angles, dims, k=2) -> np.ndarray:
-        inner = getattr(self.inner, "evaluate_limb", None)
-        if inner is None:
-            from mdcad.model.kinematics import PARTITION_PARTS, limb_world_to_part
-
-            return self.evaluate(ctx, limb_world_to_part(name, R_t, root, angles, dims, k),
-                                 PARTITION_PARTS[name][:k])  # fmt: skip
-        out = inner(ctx, name, R_t, root, angles, dims, k)
+        out = self.inner.evaluate_limb(ctx, name, R_t, root, angles, dims, k)
         self.calls += 1
         self.evaluations += int(len(angles)) * self._sizes.get(id(ctx), self._n) * int(k)
         return out
 
     def evaluate_torso(self, ctx, torso, rel, parts) -> np.ndarray:
-        inner = getattr(self.inner, "evaluate_torso", None)
-        if inner is None:
-            from mdcad.model.kinematics import torso_world_to_part
-
-            return self.evaluate(ctx, torso_world_to_part(torso, rel), parts)
-        out = inner(ctx, torso, rel, parts)
+        out = self.inner.evaluate_torso(ctx, torso, rel, parts)
         self.calls += 1
         self.evaluations += int(len(torso)) * self._sizes.get(id(ctx), self._n) * len(tuple(parts))
         return out
@@ -475,8 +464,6 @@ class CapturingLikelihood(CountingLikelihood):
         return out
 
     def evaluate_limb(self, ctx, name, R_t, root, angles, dims, k=2) -> np.ndarray:
-        if getattr(self.inner, "evaluate_limb", None) is None:
-            return super().evaluate_limb(ctx, name, R_t, root, angles, dims, k)
         out = super().evaluate_limb(ctx, name, R_t, root, angles, dims, k)
         if self.armed and id(ctx) in self._ctx_ids:
             from mdcad.model.kinematics import PARTITION_PARTS, limb_world_to_part
@@ -488,8 +475,6 @@ class CapturingLikelihood(CountingLikelihood):
         return out
 
     def evaluate_torso(self, ctx, torso, rel, parts) -> np.ndarray:
-        if getattr(self.inner, "evaluate_torso", None) is None:
-            return super().evaluate_torso(ctx, torso, rel, parts)
         out = super().evaluate_torso(ctx, torso, rel, parts)
         if self.armed and id(ctx) in self._ctx_ids:
             from mdcad.model.kinematics import torso_world_to_part

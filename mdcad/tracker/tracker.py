@@ -39,7 +39,6 @@ from mdcad.model.kinematics import (
     rest_pose,
     rigid_inverse,
     torso_frame,
-    torso_world_to_part,
 )
 from mdcad.model.shape import HEAD, ShapeModel
 from mdcad.model.subject import BodyDimensions
@@ -168,13 +167,9 @@ class Tracker:
 
     def _evaluate_torso(self, ctx, torso, rel, parts) -> np.ndarray:
         """``(m,)`` scores of ``(m, 6)`` torso particles: the torso and the parts riding on
-        it (part -> torso ``rel``); transforms built by the likelihood when it can."""
+        it (part -> torso ``rel``); the likelihood builds the transforms (on the device)."""
         t0 = time.perf_counter()
-        fast = getattr(self.lik, "evaluate_torso", None)
-        if fast is not None:
-            ll = fast(ctx, torso, rel, parts)
-        else:
-            ll = self.lik.evaluate(ctx, torso_world_to_part(torso, rel), parts)
+        ll = self.lik.evaluate_torso(ctx, torso, rel, parts)
         self.timing["likelihood"] += time.perf_counter() - t0
         return ll
 
@@ -214,17 +209,11 @@ class Tracker:
         return np.where(np.abs(dist) < a, dist * dist, a * a)
 
     def _limb_score(self, name, ctx, R_t, root):
-        parts = PARTITION_PARTS[name]
         dims = self.dims
-
-        limb = getattr(self.lik, "evaluate_limb", None)
 
         def score(p, k=2):
             t0 = time.perf_counter()
-            if limb is not None:  # transforms built by the likelihood (on the device)
-                ll = limb(ctx, name, R_t, root, p, dims, k)
-            else:
-                ll = self.lik.evaluate(ctx, limb_world_to_part(name, R_t, root, p, dims, k), parts[:k])
+            ll = self.lik.evaluate_limb(ctx, name, R_t, root, p, dims, k)  # transforms built on the device
             self.timing["likelihood"] += time.perf_counter() - t0
             return ll
 
