@@ -235,6 +235,12 @@ def test_datagrams_carrying_paths_cause_no_file_access(tmp_path):
                 replies += 1
             except TimeoutError:
                 pass
+        while True:  # the replies already queued (the server may have finished before the loop ran)
+            try:
+                s.recv(4096)
+                replies += 1
+            except TimeoutError:
+                break
         time.sleep(0.1)
         active.clear()
     finally:
