@@ -219,13 +219,19 @@ class Tracker:
 
         return score
 
-    def _torso_subset(self, n: int) -> np.ndarray:
-        """Indices of the points the torso partition is scored on: all, or a seeded random
-        ``torso_points`` of them (the trunk is large; a subset pins it down as well)."""
+    def _torso_subset(self, rest: np.ndarray) -> np.ndarray:
+        """Indices of the points the torso partition is scored on, from ``rest`` ``(n,)``, the
+        points' costs under the parts it holds fixed (forearms, shanks). A point that one of
+        those explains well (cost below ``(alpha / 4)^2``, as for the limbs) adds at most that
+        much to any particle's eq. (8) sum and is left out; of the others, all or a seeded
+        random ``torso_points`` (the trunk is large; a subset pins it down as well)."""
+        idx = np.nonzero(rest > (0.25 * self.config.alpha) ** 2)[0]
+        if len(idx) < MIN_POINTS:
+            idx = np.arange(len(rest))  # nearly everything on the fixed parts: keep it all
         k = self.config.torso_points
-        if k <= 0 or n <= k:
-            return np.arange(n)
-        return np.sort(self.rng.choice(n, k, replace=False))
+        if k <= 0 or len(idx) <= k:
+            return idx
+        return np.sort(self.rng.choice(idx, k, replace=False))
 
     def _limb_subset(self, name, pts, base, root) -> np.ndarray:
         d = self.dims
@@ -259,10 +265,10 @@ class Tracker:
         x = self.x.copy()
         # torso partition: scored on the torso, the parts that move rigidly with it at their
         # previous joint angles (TORSO_CONTEXT) and the head; the other parts keep their points
-        sub = self._torso_subset(len(pts))
         T = forward_kinematics(x, self.dims).transforms[0]
-        C = self._costs(W=rigid_inverse(T))[_TORSO_REST][:, sub]
-        ctx = self._prepare(sub, C.min(axis=0))
+        rest = self._costs(W=rigid_inverse(T))[_TORSO_REST].min(axis=0)
+        sub = self._torso_subset(rest)
+        ctx = self._prepare(sub, rest[sub])
         rel = rigid_inverse(T[0]) @ T[list(TORSO_CONTEXT)]  # (k, 4, 4) part -> torso frame
         rel = np.concatenate([rel, np.eye(4)[None]])  # the head's shape frame is the torso's
         def score(p):
