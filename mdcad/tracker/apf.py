@@ -11,7 +11,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-__all__ = ["survival_beta", "normalised_weights", "systematic_resample", "anneal"]
+__all__ = ["survival_beta", "normalised_weights", "systematic_resample", "anneal", "anneal_batch"]
 
 
 def normalised_weights(logw: np.ndarray) -> np.ndarray:
@@ -81,27 +81,64 @@ def anneal(
     that keeps ``estimate_survival`` of them effective) and the estimate's best
     log-likelihood among the particles.
     """
+    sig, lo, hi = (np.asarray(v, dtype=np.float64)[None] for v in (sigmas, lower, upper))
+    P, est, best = anneal_batch(rng, np.asarray(particles)[None], sig, layers, decay, survival,
+                                lambda p: np.asarray(score(p[0]))[None], lo, hi, first_noise,
+                                estimate_survival, [constrain])  # fmt: skip
+    return P[0], est[0], float(best[0])
+
+
+def anneal_batch(
+    rng: np.random.Generator,
+    particles: np.ndarray,
+    sigmas: np.ndarray,
+    layers: int,
+    decay: float,
+    survival: float,
+    score: Callable[[np.ndarray], np.ndarray],
+    lower: np.ndarray,
+    upper: np.ndarray,
+    first_noise: bool = True,
+    estimate_survival: float = 0.05,
+    constrain: list | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`anneal` of ``b`` partitions side by side, each with its own particles, noise,
+    limits and annealing exponents: ``particles`` ``(b, m, d)``; ``sigmas``, ``lower``,
+    ``upper`` ``(b, d)``; ``score``: ``(b, m, d) -> (b, m)`` (one call per layer scores every
+    partition); ``constrain``: ``b`` callables or None. Returns ``(b, m, d)`` particles,
+    ``(b, d)`` estimates and ``(b,)`` best log-likelihoods. With ``b = 1`` it draws the
+    same random numbers as :func:`anneal`."""
     x = np.array(particles, dtype=np.float64, copy=True)
-    if constrain is not None:
-        constrain(x)
-    m, d = x.shape
-    est = x.mean(axis=0)
-    best = -np.inf
+    b, m, d = x.shape
+    sig = np.broadcast_to(np.asarray(sigmas, dtype=np.float64), (b, d))[:, None, :]
+    lo = np.broadcast_to(np.asarray(lower, dtype=np.float64), (b, d))[:, None, :]
+    hi = np.broadcast_to(np.asarray(upper, dtype=np.float64), (b, d))[:, None, :]
+    cons = list(constrain) if constrain is not None else [None] * b
+    if len(cons) != b:
+        raise ValueError(f"constrain must list {b} callables or None, got {len(cons)}")
+
+    def limit(v: np.ndarray) -> None:
+        for i, c in enumerate(cons):
+            if c is not None:
+                c(v[i])  # in place on partition i's particles
+
+    limit(x)
+    est = x.mean(axis=1)
+    best = np.full(b, -np.inf)
     for layer in range(layers):
         if layer > 0 or first_noise:
-            x += rng.standard_normal((m, d)) * (np.asarray(sigmas) * decay**layer)
-            np.clip(x, lower, upper, out=x)
-            if constrain is not None:
-                constrain(x)
-        ll = score(x)
-        beta = survival_beta(ll, survival)
-        w = normalised_weights(beta * ll)
-        if layer == layers - 1:
-            # the estimate: a sharper weighting of the last layer (its best few percent),
-            # which keeps joint limits and skewed tempered weights from biasing a mean
-            est = normalised_weights(survival_beta(ll, estimate_survival) * ll) @ x
-            if constrain is not None:  # a mean of admissible particles may sit off a coupled limit
-                est = constrain(est[None].copy())[0]
-        best = float(ll.max())
-        x = x[systematic_resample(rng, w)]
+            x += rng.standard_normal((b, m, d)) * (sig * decay**layer)
+            np.clip(x, lo, hi, out=x)
+            limit(x)
+        ll = np.asarray(score(x), dtype=np.float64).reshape(b, m)
+        for i in range(b):
+            w = normalised_weights(survival_beta(ll[i], survival) * ll[i])
+            if layer == layers - 1:
+                # the estimate: a sharper weighting of the last layer (its best few percent),
+                # which keeps joint limits and skewed tempered weights from biasing a mean
+                est[i] = normalised_weights(survival_beta(ll[i], estimate_survival) * ll[i]) @ x[i]
+                if cons[i] is not None:  # a mean of admissible particles may sit off a coupled limit
+                    est[i] = cons[i](est[i][None].copy())[0]
+            best[i] = float(ll[i].max())
+            x[i] = x[i][systematic_resample(rng, w)]
     return x, est, best
