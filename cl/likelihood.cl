@@ -153,6 +153,43 @@ __kernel void point_cost_sums(__global const floatV *restrict pts, __global cons
  * frame origin o), ang[3] = (s, e, l_up, 0) with s the side (-1 right, +1 left) and e the
  * hinge sign (+1 elbow, -1 knee); ang[4 + p] = the angles of particle p (flex, abd, twist,
  * bend), radians. */
+/* T0 (and T1 when NPARTS == 2): M_q of the limb's parts for the particle's angles a, from
+ * the limb's rows r0..r2 (R_t, root - o) and lc = (s, e, l_up, -). */
+#define LIMB_TRANSFORMS(r0, r1, r2, lc, a)                                                   \
+    const float s = lc.x;                                                                    \
+    const float cb = cos(a.x), sb = -sin(a.x);                                               \
+    const float cg = cos(s * a.y), sg = sin(s * a.y);                                        \
+    const float cd = cos(s * a.z), sd = sin(s * a.z);                                        \
+    /* columns of Ry(-flex) Rx(s abd) R0, then of L = that Rz(s twist) */                    \
+    const float3 B0 = (float3)(cb, 0.0f, -sb);                                               \
+    const float3 B1 = (float3)(-sb * sg, -cg, -cb * sg);                                     \
+    const float3 B2 = (float3)(-sb * cg, sg, -cb * cg);                                      \
+    const float3 L0 = B0 * cd + B1 * sd, L1 = B1 * cd - B0 * sd, L2 = B2;                    \
+    /* columns of U = R_t L */                                                               \
+    const float3 U0 = RT_TIMES(r0, r1, r2, L0), U1 = RT_TIMES(r0, r1, r2, L1),               \
+                 U2 = RT_TIMES(r0, r1, r2, L2);                                              \
+    const float3 root = (float3)(r0.w, r1.w, r2.w);                                          \
+    /* M = [U^T, -U^T root]: its rows are U's columns */                                     \
+    const float16 T0 = (float16)(U0, -DOT3(U0, root), U1, -DOT3(U1, root), U2, -DOT3(U2, root), \
+                                 0.0f, 0.0f, 0.0f, 0.0f);                                    \
+    LOWER_TRANSFORM(lc, a)
+
+#define RT_TIMES(r0, r1, r2, v) (float3)(r0.x * (v).x + r0.y * (v).y + r0.z * (v).z, \
+                                         r1.x * (v).x + r1.y * (v).y + r1.z * (v).z, \
+                                         r2.x * (v).x + r2.y * (v).y + r2.z * (v).z)
+#define DOT3(u, v) ((u).x * (v).x + (u).y * (v).y + (u).z * (v).z)
+#if NPARTS == 2
+#define LOWER_TRANSFORM(lc, a)                                                               \
+    const float e = lc.y * a.w;                                                              \
+    const float ce = cos(e), se = sin(e);                                                    \
+    const float3 D0 = U0 * ce - U2 * se, D2 = U0 * se + U2 * ce;                             \
+    const float3 mid = root + U2 * lc.z;                                                     \
+    const float16 T1 = (float16)(D0, -DOT3(D0, mid), U1, -DOT3(U1, mid), D2, -DOT3(D2, mid), \
+                                 0.0f, 0.0f, 0.0f, 0.0f);
+#else
+#define LOWER_TRANSFORM(lc, a) const float16 T1 = T0;
+#endif
+
 #define PART_XF(q) ((q) == 0 ? T0 : T1)
 __kernel void limb_cost_sums(__global const floatV *restrict pts, __global const float4 *restrict ang,
                              __global const float16 *restrict shape, __global float *restrict out,
@@ -160,40 +197,47 @@ __kernel void limb_cost_sums(__global const floatV *restrict pts, __global const
 {
     WORK_ITEM
     const float4 r0 = ang[0], r1 = ang[1], r2 = ang[2], lc = ang[3], a = ang[4 + p];
-    const float s = lc.x;
-    const float cb = cos(a.x), sb = -sin(a.x);
-    const float cg = cos(s * a.y), sg = sin(s * a.y);
-    const float cd = cos(s * a.z), sd = sin(s * a.z);
-    /* columns of Ry(-flex) Rx(s abd) R0, then of L = that Rz(s twist) */
-    const float3 B0 = (float3)(cb, 0.0f, -sb);
-    const float3 B1 = (float3)(-sb * sg, -cg, -cb * sg);
-    const float3 B2 = (float3)(-sb * cg, sg, -cb * cg);
-    const float3 L0 = B0 * cd + B1 * sd, L1 = B1 * cd - B0 * sd, L2 = B2;
-    /* columns of U = R_t L */
-#define RT_TIMES(v) (float3)(r0.x * (v).x + r0.y * (v).y + r0.z * (v).z, \
-                             r1.x * (v).x + r1.y * (v).y + r1.z * (v).z, \
-                             r2.x * (v).x + r2.y * (v).y + r2.z * (v).z)
-    const float3 U0 = RT_TIMES(L0), U1 = RT_TIMES(L1), U2 = RT_TIMES(L2);
-#undef RT_TIMES
-    const float3 root = (float3)(r0.w, r1.w, r2.w);
-#define DOT3(u, v) ((u).x * (v).x + (u).y * (v).y + (u).z * (v).z)
-    /* M = [U^T, -U^T root]: its rows are U's columns */
-    const float16 T0 = (float16)(U0, -DOT3(U0, root), U1, -DOT3(U1, root), U2, -DOT3(U2, root),
-                                 0.0f, 0.0f, 0.0f, 0.0f);
-#if NPARTS == 2
-    const float e = lc.y * a.w;
-    const float ce = cos(e), se = sin(e);
-    const float3 D0 = U0 * ce - U2 * se, D2 = U0 * se + U2 * ce;
-    const float3 mid = root + U2 * lc.z;
-    const float16 T1 = (float16)(D0, -DOT3(D0, mid), U1, -DOT3(U1, mid), D2, -DOT3(D2, mid),
-                                 0.0f, 0.0f, 0.0f, 0.0f);
-#else
-    const float16 T1 = T0;
-#endif
-#undef DOT3
+    LIMB_TRANSFORMS(r0, r1, r2, lc, a)
     CHUNK_SUM(c * m_pad + p)
 }
+
+/* limbs_cost_sums: limb_cost_sums for several limbs at once (one launch per annealing layer
+ * for limbs whose parts have the same classes): global id 2 is the limb l. Each limb has
+ * its own points, a range of the shared planes, and its own part constants and angles.
+ *
+ * pts_all     the four planes of nvec_all vectors; limb l's points are vectors
+ *             start_l .. start_l + nvec_l - 1 of each plane (nvec_l a multiple of BLOCK)
+ * ang_all     five float4s per limb at 5 l: limb_cost_sums' four rows, then
+ *             (start_l, nvec_l, 0, 0); then the angles of particle p of limb l at
+ *             5 nl + l m + p (nl = global size 2)
+ * shape_all   NPARTS float16s per limb at NPARTS l
+ * out         out[(l * n_chunks + c) * m_pad + p], n_chunks = global size 0 */
+__kernel void limbs_cost_sums(__global const floatV *restrict pts_all, __global const float4 *restrict ang_all,
+                              __global const float16 *restrict shape_all, __global float *restrict out,
+                              const int m, const int m_pad, const int nvec_all)
+{
+    const int l = get_global_id(2);
+    __global const float4 *restrict ang = ang_all + 5 * l;
+    const float4 range = ang[4];
+    const int start = (int)range.x, nvec = (int)range.y;
+    __global const floatV *restrict px = pts_all + start;
+    __global const floatV *restrict py = pts_all + nvec_all + start;
+    __global const floatV *restrict pz = pts_all + 2 * nvec_all + start;
+    __global const floatV *restrict base = pts_all + 3 * nvec_all + start;
+    __global const float16 *restrict shape = shape_all + NPARTS * l;
+    const int c = get_global_id(0);
+    const int p = get_global_id(1);
+    if (p >= m)
+        return;
+    const float4 r0 = ang[0], r1 = ang[1], r2 = ang[2], lc = ang[3];
+    const float4 a = ang_all[5 * (int)get_global_size(2) + l * m + p];
+    LIMB_TRANSFORMS(r0, r1, r2, lc, a)
+    CHUNK_SUM((l * (int)get_global_size(0) + c) * m_pad + p)
+}
 #undef PART_XF
+#undef LOWER_TRANSFORM
+#undef DOT3
+#undef RT_TIMES
 #endif
 
 /* torso_cost_sums: the same sums for the torso partition: slot 0 is the torso, slots 1..NPARTS-1

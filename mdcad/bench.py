@@ -402,6 +402,13 @@ class CountingLikelihood:
         self.evaluations += int(len(angles)) * self._sizes.get(id(ctx), self._n) * int(k)
         return out
 
+    def evaluate_limbs(self, ctxs, names, R_t, roots, angles, dims) -> np.ndarray:
+        out = self.inner.evaluate_limbs(ctxs, names, R_t, roots, angles, dims)
+        self.calls += 1
+        m = int(np.shape(angles)[1])
+        self.evaluations += sum(m * self._sizes.get(id(c), self._n) * 2 for c in ctxs)
+        return out
+
     def evaluate_torso(self, ctx, torso, rel, parts) -> np.ndarray:
         out = self.inner.evaluate_torso(ctx, torso, rel, parts)
         self.calls += 1
@@ -472,6 +479,19 @@ class CapturingLikelihood(CountingLikelihood):
                     dims, int(k))  # fmt: skip
             self.calls_seen.append(_Call(self._ctx_ids[id(ctx)], limb_world_to_part(*limb),
                                          tuple(PARTITION_PARTS[name][:k]), limb))  # fmt: skip
+        return out
+
+    def evaluate_limbs(self, ctxs, names, R_t, roots, angles, dims) -> np.ndarray:
+        out = super().evaluate_limbs(ctxs, names, R_t, roots, angles, dims)
+        if self.armed:  # recorded as one limb call per limb: the replay scores each alone
+            from mdcad.model.kinematics import PARTITION_PARTS, limb_world_to_part
+
+            for c, name, root, a in zip(ctxs, names, roots, angles, strict=True):
+                if id(c) in self._ctx_ids:
+                    limb = (name, np.array(R_t, copy=True), np.array(root, copy=True), np.array(a, copy=True),
+                            dims, 2)  # fmt: skip
+                    self.calls_seen.append(_Call(self._ctx_ids[id(c)], limb_world_to_part(*limb),
+                                                 tuple(PARTITION_PARTS[name][:2]), limb))  # fmt: skip
         return out
 
     def evaluate_torso(self, ctx, torso, rel, parts) -> np.ndarray:

@@ -267,6 +267,51 @@ def test_limb_transforms_on_the_device_match_the_reference(lik, name, k):
     assert np.all(np.abs(got - lik.evaluate(ctx, W, parts)) - slack <= tolerance_nats(611))
 
 
+def test_limbs_side_by_side_match_each_limb_alone(lik):
+    """``evaluate_limbs`` (alike limbs in one launch, each on its own points and base costs)
+    gives row by row the numbers of ``evaluate_limb``, and the reference's within tolerance;
+    the order of the limbs, a limb with no points and a second call on the same contexts
+    (the kept shared buffer) change nothing."""
+    rng = np.random.default_rng(77)
+    names = ["rarm", "larm", "rleg", "lleg"]
+    R_t, _, _, points = _limb_problem(rng, "rarm", 1, 1500)
+    roots, angles = [], []
+    for name in names:
+        _, root, a, _ = _limb_problem(rng, name, 301, 1)
+        roots.append(root)
+        angles.append(a)
+    roots, angles = np.stack(roots), np.stack(angles)
+    ref = NumpyLikelihood(SHAPE, PARAMS)
+    lik.set_points(points)
+    ref.set_points(points)
+    sizes = [40, 700, 333, 0]
+    subsets = [(np.sort(rng.choice(1500, s, replace=False)), rng.uniform(0.0, 1.0, s)) for s in sizes]
+    ctxs = [lik.prepare(i, b) for i, b in subsets]
+    alone = np.stack([lik.evaluate_limb(c, n, R_t, r, a, DIMS)
+                      for c, n, r, a in zip(ctxs, names, roots, angles, strict=True)])  # fmt: skip
+    got = lik.evaluate_limbs(ctxs, names, R_t, roots, angles, DIMS)
+    assert got.shape == (4, 301) and np.array_equal(got, alone)
+    assert np.array_equal(lik.evaluate_limbs(ctxs, names, R_t, roots, angles, DIMS), got)
+    rev = lik.evaluate_limbs(ctxs[::-1], names[::-1], R_t, roots[::-1], angles[::-1], DIMS)
+    assert np.array_equal(rev[::-1], got)
+    assert np.all(got[3] == 0.0)  # no points: every particle scores 0
+    want = ref.evaluate_limbs([ref.prepare(i, b) for i, b in subsets], names, R_t, roots, angles, DIMS)
+    from mdcad.model.kinematics import limb_world_to_part
+
+    for row, (name, (idx, base)) in enumerate(zip(names, subsets, strict=True)):
+        if len(idx) == 0:
+            continue
+        W = limb_world_to_part(name, R_t, roots[row], angles[row], DIMS)
+        slack = discontinuity_slack(points[idx], W, PARTITION_PARTS[name], SHAPE, PARAMS,
+                                    base.astype(np.float32), eps=EPS)  # fmt: skip
+        assert np.ptp(want[row]) > 1.0
+        assert np.all(np.abs(got[row] - want[row]) - slack <= tolerance_nats(len(idx)))
+    with pytest.raises(ValueError, match="distinct limb names"):
+        lik.evaluate_limbs(ctxs[:2], ["rarm", "rarm"], R_t, roots[:2], angles[:2], DIMS)
+    with pytest.raises(ValueError, match=r"\(2, m, 4\)"):
+        lik.evaluate_limbs(ctxs[:2], names[:2], R_t, roots[:2], angles[:2, :, :3], DIMS)
+
+
 @pytest.mark.parametrize("riders", [(), (1, 3, 5, 6), (2, 8), (1, 3, 5, 6, HEAD)],
                          ids=["alone", "limb-roots", "others", "limb-roots-head"])  # fmt: skip
 def test_torso_transforms_on_the_device_match_the_reference(lik, riders):

@@ -10,7 +10,7 @@ from synth import opposed_cameras, synthetic_cloud
 
 from mdcad.fusion.cloud import PointCloud
 from mdcad.model import BodyDimensions, forward_kinematics, rest_pose
-from mdcad.tracker.apf import normalised_weights, survival_beta, systematic_resample
+from mdcad.tracker.apf import anneal, anneal_batch, normalised_weights, survival_beta, systematic_resample
 from mdcad.tracker.config import TrackerConfig
 from mdcad.tracker.tracker import Tracker
 
@@ -135,3 +135,49 @@ def test_prediction_moves_that_fraction_of_particles_within_limits(fraction):
     assert np.all(tr.particles["rarm"][:, 3] <= UPPER[9]) and np.all(tr.particles["rarm"][:, 3] >= LOWER[9])
     with pytest.raises(ValueError, match="tracker.velocity"):
         TrackerConfig(velocity=1.5)
+
+
+def test_anneal_batch_runs_partitions_side_by_side():
+    """One partition through ``anneal_batch`` is ``anneal`` (the same random numbers); two
+    partitions side by side each converge on their own optimum within their own limits, with
+    one score call per layer."""
+    rng_a, rng_b = np.random.default_rng(3), np.random.default_rng(3)
+    target = np.array([[0.3, -0.2], [-0.5, 0.4]])
+
+    def score1(p):
+        return -np.sum((p - target[0]) ** 2, axis=-1) / 0.01
+
+    P0 = np.random.default_rng(0).uniform(-1, 1, (500, 2))
+    lo, hi = np.array([-1.0, -1.0]), np.array([1.0, 1.0])
+    one = anneal(rng_a, P0, np.array([0.2, 0.2]), 4, 0.6, 0.5, score1, lo, hi)
+    batch = anneal_batch(rng_b, P0[None], np.array([[0.2, 0.2]]), 4, 0.6, 0.5, lambda p: score1(p[0])[None],
+                         lo[None], hi[None])  # fmt: skip
+    assert np.array_equal(one[0], batch[0][0]) and np.array_equal(one[1], batch[1][0])
+
+    calls = []
+
+    def score2(p):
+        calls.append(p.shape)
+        return -np.sum((p - target[:, None, :]) ** 2, axis=-1) / 0.01
+
+    lo2 = np.array([[-1.0, -1.0], [-1.0, 0.45]])  # the second partition's optimum lies past its limit
+    P, est, best = anneal_batch(np.random.default_rng(4), np.stack([P0, P0]), np.full((2, 2), 0.2), 5,
+                                0.6, 0.5, score2, lo2, np.ones((2, 2)))  # fmt: skip
+    assert calls == [(2, 500, 2)] * 5 and P.shape == (2, 500, 2) and best.shape == (2,)
+    assert np.abs(est[0] - target[0]).max() < 0.05
+    assert abs(est[1][0] - target[1][0]) < 0.05 and est[1][1] >= 0.45 and np.all(P[1][:, 1] >= 0.45)
+    with pytest.raises(ValueError, match="constrain"):
+        anneal_batch(np.random.default_rng(0), np.stack([P0, P0]), np.full((2, 2), 0.2), 1, 0.6, 0.5, score2,
+                     lo2, np.ones((2, 2)), constrain=[None])  # fmt: skip
+
+
+def test_torso_subset_leaves_out_points_the_fixed_parts_explain():
+    """The torso partition is scored on points the forearms and shanks (held fixed) do not
+    explain within (alpha / 4)^2, a seeded subset of ``torso_points`` of them in index
+    order; when almost every point is on those parts, on all points."""
+    tr = Tracker(cfg(torso_points=50), CAMS, subject=DIMS)
+    rest = np.r_[np.full(100, 0.01), np.full(200, 1.0)]
+    sub = tr._torso_subset(rest)
+    assert len(sub) == 50 and sub.min() >= 100 and np.all(np.diff(sub) > 0)
+    assert np.array_equal(tr._torso_subset(np.r_[np.full(100, 0.01), np.full(40, 1.0)]), np.arange(100, 140))
+    assert np.array_equal(tr._torso_subset(np.full(20, 0.01)), np.arange(20))

@@ -38,6 +38,13 @@ class Likelihood(Protocol):
         (``mdcad.model.kinematics.limb_world_to_part``)."""
         ...
 
+    def evaluate_limbs(self, ctxs, names, R_t: np.ndarray, roots: np.ndarray, angles: np.ndarray,
+                       dims) -> np.ndarray:
+        """``(b, m)``: row i is ``evaluate_limb(ctxs[i], names[i], R_t, roots[i], angles[i],
+        dims)``, both parts of each limb; several limbs annealed side by side are scored in
+        one call per layer (the OpenCL one launches a kernel per set of alike limbs)."""
+        ...
+
     def evaluate_torso(self, ctx: Any, torso: np.ndarray, rel: np.ndarray | None, parts) -> np.ndarray:
         """``(m,)`` ``evaluate`` of the torso (``parts[0] == 0``) and the parts riding on it
         (part -> torso ``rel``) for ``(m, 6)`` torso DOF (``kinematics.torso_world_to_part``)."""

@@ -151,10 +151,11 @@ class PreparedPoints:
     frame origin the points are relative to; ``buffer``: the ``x|y|z|base`` planes.
     """
 
-    __slots__ = ("n", "nvec", "origin", "buffer", "owner", "__weakref__")
+    __slots__ = ("n", "nvec", "origin", "buffer", "host", "owner", "__weakref__")
 
-    def __init__(self, n: int, nvec: int, origin: np.ndarray, buffer, owner):
+    def __init__(self, n: int, nvec: int, origin: np.ndarray, buffer, owner, host: np.ndarray | None = None):
         self.n, self.nvec, self.origin, self.buffer = n, nvec, origin, buffer
+        self.host = host  # the (4, nvec * VEC) planes uploaded, for evaluate_limbs' shared buffer
         self.owner = weakref.ref(owner)
 
 
@@ -232,6 +233,7 @@ class OpenCLLikelihood:
         self._origin = np.zeros(3)
         self._assoc_kernel = None
         self._ang_cap = 0
+        self._limbs_points = None
         self._shift_origin: np.ndarray | None = None
         self._max_points_hint = max_points
         self.set_shape(shape)
@@ -275,8 +277,8 @@ class OpenCLLikelihood:
             )
             knl.set_arg(2, sbuf)
             v = {"shape": sbuf, "point": (knl, {})}  # kind -> (kernel, the arguments last set)
-            names = {"limb": "limb_cost_sums", "torso": "torso_cost_sums"} if len(parts) <= 2 else {
-                "torso": "torso_cost_sums"}  # fmt: skip
+            names = {"limb": "limb_cost_sums", "limbs": "limbs_cost_sums", "torso": "torso_cost_sums"} if len(
+                parts) <= 2 else {"torso": "torso_cost_sums"}  # fmt: skip
             for kind, fn in names.items():
                 k = cl.Kernel(prg, fn)
                 k.set_arg(2, sbuf)
@@ -287,8 +289,8 @@ class OpenCLLikelihood:
     def _forget_args(self) -> None:
         """Buffers were replaced: every kernel's arguments are set again on its next launch."""
         for v in self._variants.values():
-            for kind, item in v.items():
-                if kind != "shape":
+            for item in v.values():
+                if isinstance(item, tuple):  # (kernel, arguments last set); buffers are kept
                     item[1].clear()
 
     def _grow_particles(self, m: int, k: int) -> None:
@@ -325,7 +327,7 @@ class OpenCLLikelihood:
         host[3, s:] = 0.0  # padding points add exactly 0 to every sum
         buf = self._cl.Buffer(self.context, self._cl.mem_flags.READ_ONLY | self._cl.mem_flags.COPY_HOST_PTR,
                               hostbuf=host)  # fmt: skip
-        return PreparedPoints(s, nvec, self._origin, buf, self)
+        return PreparedPoints(s, nvec, self._origin, buf, self, host)
 
     def set_points(self, points: np.ndarray) -> None:
         """The frame's cloud: ``(n, 3)`` world points, metres (float32 is kept)."""
@@ -429,6 +431,95 @@ class OpenCLLikelihood:
         host[4:] = a
         parts = tuple(PARTITION_PARTS[name][:k])
         return self._launch(ctx, parts, "limb", self._ang_buf, host, m, f"limb={name}")
+
+    def evaluate_limbs(self, ctxs, names, R_t: np.ndarray, roots: np.ndarray, angles: np.ndarray,
+                       dims) -> np.ndarray:
+        """``(b, m)``: row i is ``evaluate_limb(ctxs[i], names[i], R_t, roots[i], angles[i],
+        dims)`` (both parts of each limb). Limbs whose parts have the same classes (the two
+        arms; the two legs) are scored in one launch of ``limbs_cost_sums``, on their
+        points gathered into one buffer (kept for the next layer's call on the same
+        contexts).
+
+        ``ctxs``: ``b`` contexts from :meth:`prepare`; ``names``: ``b`` distinct limbs;
+        ``roots``: ``(b, 3)``; ``angles``: ``(b, m, 4)``.
+        """
+        names = tuple(names)
+        b = len(names)
+        a = np.asarray(angles, dtype=np.float64)
+        roots = np.asarray(roots, dtype=np.float64).reshape(-1, 3)
+        if len(ctxs) != b or len(set(names)) != b or any(n not in LIMB_SIDE for n in names):
+            raise ValueError(f"evaluate_limbs: {len(ctxs)} contexts for limbs {names} (distinct limb names)")
+        if a.ndim != 3 or a.shape[0] != b or a.shape[2] != 4 or len(roots) != b:
+            raise ValueError(f"angles must have shape ({b}, m, 4) and roots ({b}, 3), "
+                             f"got {a.shape}, {roots.shape}")
+        for ctx in ctxs:
+            self._check_ctx(ctx)
+        out = np.empty((b, a.shape[1]))
+        groups: dict[tuple, list[int]] = {}
+        for i, name in enumerate(names):
+            groups.setdefault(tuple(self._classes[q] for q in PARTITION_PARTS[name][:2]), []).append(i)
+        for rows in groups.values():
+            if len(rows) == 1:
+                i = rows[0]
+                out[i] = self.evaluate_limb(ctxs[i], names[i], R_t, roots[i], a[i], dims)
+            else:
+                out[rows] = self._launch_limbs([ctxs[i] for i in rows], [names[i] for i in rows], R_t,
+                                               roots[rows], a[rows], dims)  # fmt: skip
+        return out
+
+    def _launch_limbs(self, ctxs, names, R_t, roots, a, dims) -> np.ndarray:
+        cl = self._cl
+        b, m = a.shape[0], a.shape[1]
+        if m == 0:
+            return np.zeros((b, 0))
+        key = tuple(id(c) for c in ctxs)
+        shared = self._limbs_points
+        if shared is None or shared[0] != key:
+            planes = np.concatenate([c.host for c in ctxs], axis=1)
+            nvecs = [c.nvec for c in ctxs]
+            starts = np.cumsum([0, *nvecs[:-1]])
+            buf = cl.Buffer(self.context, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR, hostbuf=planes)
+            # the contexts are held so that their ids stay theirs while the buffer is kept
+            shared = self._limbs_points = (key, list(ctxs), buf, starts, nvecs, int(sum(nvecs)))
+        _, _, pts_buf, starts, nvecs, nvec_all = shared
+        parts0 = tuple(PARTITION_PARTS[names[0]][:2])
+        v = self._variant(parts0)
+        knl = v["limbs"][0]
+        skey = ("shapes", tuple(names))
+        sbuf = v.get(skey)
+        if sbuf is None:
+            consts = np.ascontiguousarray(self._constants[[q for n in names for q in PARTITION_PARTS[n][:2]]])
+            sbuf = v[skey] = cl.Buffer(self.context, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,
+                                       hostbuf=consts)  # fmt: skip
+        host = self._param_rows(5 * b + b * m)
+        for i, name in enumerate(names):
+            arm = name.endswith("arm")
+            r = host[5 * i: 5 * i + 5]
+            r[0:3, 0:3] = np.asarray(R_t, dtype=np.float64)
+            r[0:3, 3] = roots[i] - ctxs[i].origin
+            r[3] = (LIMB_SIDE[name], 1.0 if arm else -1.0, dims.upper_arm if arm else dims.upper_leg, 0.0)
+            r[4] = (starts[i], nvecs[i], 0.0, 0.0)
+        host[5 * b:] = a.reshape(b * m, 4)
+        t = self.tuning
+        L = t.local_size
+        m_pad = -(-m // L) * L
+        n_chunks = max(-(-n // t.chunk_vecs) for n in nvecs)
+        self._grow_out(b * n_chunks * m_pad)
+        for i, arg in enumerate((pts_buf, self._ang_buf, sbuf, self._out_buf)):
+            knl.set_arg(i, arg)
+        knl.set_arg(4, np.int32(m))
+        knl.set_arg(5, np.int32(m_pad))
+        knl.set_arg(6, np.int32(nvec_all))
+        out = self._out_host[: b * n_chunks * m_pad]
+        try:
+            cl.enqueue_copy(self.queue, self._ang_buf, host, is_blocking=False)
+            cl.enqueue_nd_range_kernel(self.queue, knl, (n_chunks, m_pad, b), (1, L, 1))
+            cl.enqueue_copy(self.queue, out, self._out_buf, is_blocking=True)
+        except cl.Error as exc:
+            raise CLError(f"OpenCL likelihood failed on {self.device.name.strip()} (m={m}, limbs={names}, "
+                          f"points={[c.n for c in ctxs]}): {exc}") from exc  # fmt: skip
+        sums = out.reshape(b, n_chunks, m_pad)[:, :, :m].sum(axis=1, dtype=np.float64)
+        return sums * self._scale
 
     def evaluate_torso(self, ctx: PreparedPoints, torso: np.ndarray, rel: np.ndarray | None,
                        parts) -> np.ndarray:

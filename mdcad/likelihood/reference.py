@@ -156,6 +156,12 @@ class NumpyLikelihood:
         W = limb_world_to_part(name, R_t, root, angles, dims, k)
         return self.evaluate(ctx, W, PARTITION_PARTS[name][:k])
 
+    def evaluate_limbs(self, ctxs, names, R_t: np.ndarray, roots: np.ndarray, angles: np.ndarray,
+                       dims) -> np.ndarray:
+        """``(b, m)``: :meth:`evaluate_limb` of each of ``b`` limbs (both parts), row by row."""
+        return np.stack([self.evaluate_limb(c, n, R_t, r, a, dims)
+                         for c, n, r, a in zip(ctxs, names, roots, angles, strict=True)])  # fmt: skip
+
     def evaluate_torso(self, ctx, torso: np.ndarray, rel: np.ndarray | None, parts) -> np.ndarray:
         """``(m,)`` :meth:`evaluate` of the torso (``parts[0] == 0``) and the parts riding on it
         (part -> torso transforms ``rel`` ``(k - 1, 4, 4)``, or None) for ``(m, 6)`` torso DOF

@@ -42,7 +42,7 @@ from mdcad.model.kinematics import (
 )
 from mdcad.model.shape import HEAD, ShapeModel
 from mdcad.model.subject import BodyDimensions
-from mdcad.tracker.apf import anneal
+from mdcad.tracker.apf import anneal, anneal_batch
 from mdcad.tracker.body import HeightEstimator, dimensions_from_height, estimate_height
 from mdcad.tracker.config import TrackerConfig
 from mdcad.tracker.pose import PoseEstimate
@@ -52,6 +52,8 @@ __all__ = ["Tracker", "make_likelihood", "LIMBS"]
 log = logging.getLogger("mdcad.tracker")
 
 LIMBS = ("rarm", "larm", "rleg", "lleg")
+#: Limbs annealed side by side when tracking (their points rarely meet): the arms, then the legs.
+LIMB_BATCHES = (("rarm", "larm"), ("rleg", "lleg"))
 #: Ankle joint centre above the floor, as a fraction of height.
 ANKLE_HEIGHT = 0.039
 #: Fewer points than this and the frame is not scored at all (lost).
@@ -283,39 +285,70 @@ class Tracker:
         self._track_limbs(pts, x, layers, first_noise=True)
 
     def _track_limbs(self, pts, x, layers, first_noise=True, init=False) -> None:
+        """The limb partitions, after the torso: in tracking, the limbs of each of
+        ``LIMB_BATCHES`` are annealed side by side (one likelihood call per layer scores
+        both), each against the base costs of the pose before the batch; the batches, and
+        the limbs in initialisation, follow one another, each seeing the ones before."""
         cfg = self.config
         R_t, pelvis = torso_frame(x[None, 0:6])
         W = forward_kinematics(x, self.dims).world_to_part()[0]
         C = self._costs(W=W)
         head = self._head_cost(pts, x)
-        for name in LIMBS:
-            parts = PARTITION_PARTS[name]
-            dof = list(PARTITIONS[name])
-            others = [q for q in range(9) if q not in parts]
-            base = np.minimum(C[others].min(axis=0), head)
-            root = limb_root(name, R_t, pelvis, self.dims)[0]
-            wide = self._limb_subset(name, pts, base, root)
-            idx = wide if init else self._near_limb(name, pts, wide, R_t[0], root, x[dof])
-            if len(idx) < 5 and not init:
-                continue  # limb not seen: keep its previous estimate
-            ctx = self._prepare(idx, base[idx])
-            score = self._limb_score(name, ctx, R_t[0], root)
-            lo, hi = LOWER[dof], UPPER[dof]
-            con = _CONSTRAIN.get(name)
+        for batch in [(name,) for name in LIMBS] if init else LIMB_BATCHES:
+            jobs = []
+            for name in batch:
+                parts = PARTITION_PARTS[name]
+                dof = list(PARTITIONS[name])
+                others = [q for q in range(9) if q not in parts]
+                base = np.minimum(C[others].min(axis=0), head)
+                root = limb_root(name, R_t, pelvis, self.dims)[0]
+                wide = self._limb_subset(name, pts, base, root)
+                idx = wide if init else self._near_limb(name, pts, wide, R_t[0], root, x[dof])
+                if len(idx) < 5 and not init:
+                    continue  # limb not seen: keep its previous estimate
+                jobs.append((name, dof, base, root, wide, self._prepare(idx, base[idx])))
+            if not jobs:
+                continue
             if init:
-                P, est = self._init_limb(score, lo, hi, layers, con)
+                (name, dof, _, root, _, ctx), = jobs
+                con = _CONSTRAIN.get(name)
+                P, est = self._init_limb(self._limb_score(name, ctx, R_t[0], root), LOWER[dof], UPPER[dof],
+                                         layers, con)  # fmt: skip
+                Ps, ests = [P], [est]
             else:
-                P, est, _ = anneal(self.rng, self.particles[name], self._sig[name] * self._dt_scale, layers,
-                                   cfg.layer_decay, cfg.survival, score, lo, hi, first_noise=first_noise,
-                                   constrain=con)  # fmt: skip
-            x[dof] = est
-            W[list(parts)] = limb_world_to_part(name, R_t[0], root, est[None], self.dims)[0]
+                names = [j[0] for j in jobs]
+                Ps, ests, _ = anneal_batch(
+                    self.rng, np.stack([self.particles[n] for n in names]),
+                    np.stack([self._sig[n] * self._dt_scale for n in names]), layers, cfg.layer_decay,
+                    cfg.survival, self._limbs_score(jobs, R_t[0]), np.stack([LOWER[j[1]] for j in jobs]),
+                    np.stack([UPPER[j[1]] for j in jobs]), first_noise=first_noise,
+                    constrain=[_CONSTRAIN.get(n) for n in names])  # fmt: skip
+            for (name, dof, _, root, _, _), est in zip(jobs, ests, strict=True):
+                x[dof] = est
+                W[list(PARTITION_PARTS[name])] = limb_world_to_part(name, R_t[0], root, est[None],
+                                                                    self.dims)[0]  # fmt: skip
             C = self._costs(W=W)
-            if not init and cfg.redetect_points > 0:
-                P, C = self._redetect_limb(name, x, W, C, head, base, wide, P, lo, hi, R_t[0], root)
-            self.particles[name] = P
+            for (name, dof, base, root, wide, _), P in zip(jobs, Ps, strict=True):
+                if not init and cfg.redetect_points > 0:
+                    P, C = self._redetect_limb(name, x, W, C, head, base, wide, P, LOWER[dof], UPPER[dof],
+                                               R_t[0], root)  # fmt: skip
+                self.particles[name] = np.array(P)
         self.x = x
         self._W = W
+
+    def _limbs_score(self, jobs, R_t):
+        """Score function of a batch of limb partitions: ``(b, m, 4)`` angles -> ``(b, m)``."""
+        names = [j[0] for j in jobs]
+        ctxs = [j[5] for j in jobs]
+        roots = np.stack([j[3] for j in jobs])
+
+        def score(p):
+            t0 = time.perf_counter()
+            ll = self.lik.evaluate_limbs(ctxs, names, R_t, roots, p, self.dims)  # one launch per alike set
+            self.timing["likelihood"] += time.perf_counter() - t0
+            return ll
+
+        return score
 
     def _redetect_limb(self, name, x, W, C, head, base, idx, P, lo, hi, R_t, root):
         """Re-find a limb that has lost its points (a fast wave, an occlusion): when the
