@@ -32,8 +32,8 @@ class TrackerConfig:
     sigmas: eq. (6) per-partition standard deviations (see DEFAULT_SIGMAS).
     alpha, sigma: association threshold and std of the scaled signed distance (eq. 8, 9).
     max_points: the fused cloud is randomly thinned to this many points per frame.
-    torso_points: the torso partition is scored on a random subset of this many points
-        (0 = all).
+    torso_points: the torso partition is scored on a random subset of this many of the
+        points the parts it holds fixed do not explain (0 = all of those).
     limb_margin: a limb partition is scored on the points within this distance (m) of the
         limb's previous bones (0 = its whole reach); re-detection searches the whole reach.
     velocity: the fraction of each partition's particles moved by the smoothed velocity of
@@ -61,7 +61,7 @@ class TrackerConfig:
     alpha: float = 1.0
     sigma: float = 0.35
     max_points: int = 2500
-    torso_points: int = 1000
+    torso_points: int = 500
     limb_margin: float = 0.25
     velocity: float = 0.5
     lost_score: float = 0.45
