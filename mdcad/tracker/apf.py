@@ -20,11 +20,6 @@ def normalised_weights(logw: np.ndarray) -> np.ndarray:
     return w / w.sum()
 
 
-def _ess_fraction(ll: np.ndarray, beta: float) -> float:
-    w = np.exp(beta * (ll - ll.max()))
-    return float(w.sum() ** 2 / (len(ll) * np.dot(w, w)))
-
-
 def survival_beta(ll: np.ndarray, survival: float, iters: int = 11) -> float:
     """Annealing exponent beta such that the effective sample size is ``survival * m``.
 
@@ -34,13 +29,18 @@ def survival_beta(ll: np.ndarray, survival: float, iters: int = 11) -> float:
     and 1.0 is returned.
     """
     ll = np.asarray(ll, dtype=np.float64)
-    spread = float(ll.max() - ll.min())
+    top = ll.max()
+    spread = float(top - ll.min())
     if not np.isfinite(spread) or spread <= 1e-12:
         return 1.0
+    d = ll - top  # <= 0: the weights exp(beta d) are at most 1
+    m = len(ll)
     lo, hi = -6.0, 4.0  # log10 of beta * spread: survival targets in (0, 1) land well inside
     for _ in range(iters):
         mid = 0.5 * (lo + hi)
-        if _ess_fraction(ll, 10.0**mid / spread) > survival:
+        w = np.exp((10.0**mid / spread) * d)
+        total = w.sum()
+        if total * total / (m * np.dot(w, w)) > survival:
             lo = mid
         else:
             hi = mid
