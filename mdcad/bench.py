@@ -634,7 +634,8 @@ def track_run(
             return {}
         m = A[sel].mean(axis=0)
         d = {"read": m[1], "fusion": m[2], "likelihood": m[4], "filter_rest": m[3] - m[4], "publish": m[5]}
-        d["other"] = m[0] - sum(d.values())
+        # fused on its own thread (iter_poses' overlap): fusion is not part of the loop's time
+        d["other"] = m[0] - sum(v for k, v in d.items() if not (k == "fusion" and times.overlapped))
         return {k: float(v) for k, v in d.items()}
 
     allf, steady = np.ones(len(rows), dtype=bool), ~init
@@ -666,6 +667,7 @@ def track_run(
         else None,
         "fps_tracking": float(steady.sum() / (1e-3 * A[steady, 0].sum())) if steady.any() else None,
         "init_frames": int(init.sum()),
+        "fusion_overlapped": bool(times.overlapped),
         "initialisations": int(tracker.initialisations),
         "lost_frames": int(lost),
         "points_mean": float(A[steady, 7].mean()) if steady.any() else float(A[:, 7].mean()) if n else 0.0,
@@ -1263,6 +1265,7 @@ def _summarise_runs(runs: list[dict]) -> dict:
         "device": runs[0]["device"],
         "frames": runs[0]["frames"],
         "init_frames": [r["init_frames"] for r in runs],
+        "fusion_overlapped": all(r.get("fusion_overlapped", False) for r in runs),
         "fps": spread("fps"),
         "fps_tracking": spread("fps_tracking"),
         "realtime_factor": spread("realtime_factor"),
@@ -1412,7 +1415,9 @@ def format_report(result: dict) -> str:
             f"second; {_f(e['fused_frames_per_capture_s'], '.1f')} fused frames per capture second)",
             f"  ms per frame by stage, median over runs [min-max]; all {e['frames']} frames "
             "(what mdcad track "
-            f"reports) and the frames without (re-)initialisation (init frames per run: {e['init_frames']}):",
+            f"reports) and the frames without (re-)initialisation (init frames per run: {e['init_frames']})"
+            + ("; fusion runs on its own thread beside the tracker, outside the loop's time:"
+               if e.get("fusion_overlapped") else ":"),
         ]
         for k in STAGES:
             a, b = e["stages_ms"][k], e["stages_ms_tracking"].get(k, {})
@@ -1575,8 +1580,9 @@ def format_markdown(result: dict) -> str:
         ]
         for k in STAGES:
             a, b = e["stages_ms"][k], e["stages_ms_tracking"].get(k, {})
+            name = "fusion (own thread, overlapped)" if k == "fusion" and e.get("fusion_overlapped") else k
             out.append(
-                f"| {k} | {_f(a.get('median'), '.2f')} "
+                f"| {name} | {_f(a.get('median'), '.2f')} "
                 f"[{_f(a.get('min'), '.2f')}-{_f(a.get('max'), '.2f')}] | "
                 f"{_f(b.get('median'), '.2f')} [{_f(b.get('min'), '.2f')}-{_f(b.get('max'), '.2f')}] |"
             )

@@ -86,12 +86,18 @@ def iter_groups(frames: Iterable[Frame], cameras: list[str],
 
 @dataclass
 class StageTimes:
-    """Accumulated seconds per stage and the number of frames."""
+    """Accumulated seconds per stage and the number of frames.
+
+    ``read``: waiting for the next input (decoding and grouping, and with ``overlapped``
+    also fusion, when they are slower than tracking); ``fusion``: seconds spent fusing, on
+    the fusion thread when ``overlapped`` (then not part of the loop's wall time);
+    ``track``: tracker steps."""
 
     frames: int = 0
     read: float = 0.0
     fusion: float = 0.0
     track: float = 0.0
+    overlapped: bool = False
     extra: dict = field(default_factory=dict)
 
     def per_frame_ms(self) -> dict[str, float]:
@@ -101,29 +107,43 @@ class StageTimes:
 
 def iter_poses(recording, tracker: Tracker, fusion_config: FusionConfig | None = None,
                grouping: GroupingConfig | None = None, times: StageTimes | None = None,
-               max_frames: int | None = None) -> Iterator[tuple[PointCloud, PoseEstimate]]:  # fmt: skip
+               max_frames: int | None = None, overlap: bool = True,
+               ) -> Iterator[tuple[PointCloud, PoseEstimate]]:  # fmt: skip
     """Track an opened offline recording (``mdcad.sensors.recorded.open_offline``).
 
     Yields ``(cloud, pose)`` per fused group. ``times`` (optional) accumulates per-stage
-    seconds: reading/decoding and grouping, fusion, tracking.
+    seconds (see :class:`StageTimes`). With ``overlap`` (the default) frames are grouped
+    and fused on a thread of their own, a few clouds ahead, while the tracker steps: as
+    in the daemon, fusion then costs no tracking time on a machine with a core to spare.
+    The clouds, and so the poses, are the same either way.
     """
     times = times if times is not None else StageTimes()
+    times.overlapped = bool(overlap)
     fusion = Fusion(recording.cameras, fusion_config or FusionConfig())
     names = [c.name for c in recording.cameras]
     groups = iter_groups(prefetch(recording.frames()), names, grouping)
-    t0 = time.perf_counter()
-    for group in groups:
-        t1 = time.perf_counter()
-        times.read += t1 - t0
-        cloud = fusion.fuse(group.frames, t=group.t, seq=group.seq, missing=group.missing)
-        t2 = time.perf_counter()
-        pose = tracker.step(cloud)
-        t3 = time.perf_counter()
-        times.fusion += t2 - t1
-        times.track += t3 - t2
-        times.frames += 1
-        yield cloud, pose
-        if max_frames is not None and times.frames >= max_frames:
-            groups.close()
-            return
-        t0 = time.perf_counter()
+
+    def fused() -> Iterator[PointCloud]:
+        for group in groups:
+            t1 = time.perf_counter()
+            cloud = fusion.fuse(group.frames, t=group.t, seq=group.seq, missing=group.missing)
+            times.fusion += time.perf_counter() - t1
+            yield cloud
+
+    clouds = prefetch(fused(), depth=3) if overlap else fused()
+    try:
+        while max_frames is None or times.frames < max_frames:
+            t0, fused_before = time.perf_counter(), times.fusion
+            cloud = next(clouds, None)
+            if cloud is None:
+                return
+            t2 = time.perf_counter()
+            # without overlap the fusion ran in this wait: it is counted as fusion, not reading
+            times.read += (t2 - t0) - (0.0 if overlap else times.fusion - fused_before)
+            pose = tracker.step(cloud)
+            times.track += time.perf_counter() - t2
+            times.frames += 1
+            yield cloud, pose
+    finally:
+        clouds.close()
+        groups.close()
