@@ -110,6 +110,35 @@ def test_recording_source_plays_paced_and_ends(tmp_path):
     s.close()
 
 
+def test_recording_cameras_keep_their_recorded_phases(tmp_path):
+    """The cameras of one recording share its replay clock: camera k1, recorded 16 ms after
+    k0, is delivered 16 ms after it, and a camera reopened later joins at the frame then
+    due instead of starting over."""
+    rng_t = [round(0.033333 * i + 0.016 * j + 3.0, 6) for i in range(30) for j in range(2)]
+    cams = small_cams()
+    w = RecordingWriter(tmp_path / "rec", cams)
+    for i in range(30):
+        for j, c in enumerate(cams):
+            w.add_frame(c.name, rng_t[2 * i + j], np.full((c.height, c.width), 1500, np.uint16))
+    w.close()
+    a = base.create("recording", "k0", cams[0], path=str(tmp_path / "rec"), loop=True)
+    b = base.create("recording", "k1", cams[1], path=str(tmp_path / "rec"), loop=True)
+    a.open()
+    time.sleep(0.005)
+    b.open()  # opened 5 ms later: still paced on k0's clock
+    a.read(0.5), b.read(0.5)  # the first reads warm up the decoder
+    fa, fb = a.read(0.5), b.read(0.5)
+    assert (fa.seq, fb.seq) == (1, 1)
+    assert fb.host_ts - fa.host_ts == pytest.approx(0.016, abs=0.006)
+    time.sleep(0.3)
+    b.close()
+    b.open()
+    fb = b.read(0.5)
+    assert fb.seq >= 8 and abs((fb.host_ts - fa.host_ts) - (fb.t - fa.t)) < 0.01
+    a.close()
+    b.close()
+
+
 def test_recording_source_loop_keeps_time_increasing(tmp_path):
     path, cams, _d, times = make_v1(tmp_path / "rec", frames=3)
     s = base.create("recording", "k0", path=str(path), realtime=False, loop=True)

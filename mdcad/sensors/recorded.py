@@ -21,6 +21,7 @@ from __future__ import annotations
 import heapq
 import logging
 import math
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -31,6 +32,10 @@ from mdcad.errors import ConfigError, RecordingError, SourceError
 from mdcad.geometry import Camera
 from mdcad.recording import GroundTruth, Recording, load_rig
 from mdcad.sensors.base import Frame, Source, SourceStats, register
+
+#: Replay clocks of the recordings being played in real time: (path, speed) -> monotonic start.
+_CLOCKS: dict[tuple[str, float], float] = {}
+_CLOCKS_LOCK = threading.Lock()
 
 __all__ = [
     "FrameChecker",
@@ -139,6 +144,9 @@ class RecordedSource(Source):
     ``speed`` (pacing factor, default 1.0), ``loop`` (start over at the end, with times shifted
     so they keep increasing; default false). Without ``loop`` the end of the recording raises
     :class:`SourceError` ("end of recording") and a later :meth:`open` plays it again.
+    The cameras of one recording played in real time share one replay clock (started by
+    the first to open; the others, and a reopened one, join it at the frame then due), so
+    they keep the phases they were recorded with.
 
     Frames carry ``t`` = the recorded capture time (plus the loop offset), ``device_ts`` = the
     same, ``host_ts`` = ``time.monotonic()`` when delivered, and the recorded labels if any.
@@ -196,9 +204,38 @@ class RecordedSource(Source):
         )
         self._i = 0
         self._offset = 0.0
-        self._t0 = rec.frames[cam][0].t
+        # one clock for the recording's cameras: each keeps its recorded phase to the others
+        self._t0 = min(e[0].t for e in rec.frames.values() if e)
         self._start = time.monotonic()
+        if self._realtime:
+            self._join_clock(path, rec)
         self._online = True
+
+    def _join_clock(self, path, rec: Recording) -> None:
+        """Pace by the recording's shared replay clock: the first of its sources to open
+        starts it; a source that opens while it runs (the other cameras, a reopened one)
+        joins it at the frame now due, so the cameras keep the phases they were recorded
+        with. A clock past the end of a recording that does not loop is started afresh."""
+        key = (str(Path(path).resolve()), self._speed)
+        end = max(e[-1].t for e in rec.frames.values() if e) - self._t0
+        times = np.array([e.t for e in rec.frames[self._cam]])
+        with _CLOCKS_LOCK:
+            now = time.monotonic()
+            start = _CLOCKS.get(key)
+            if start is not None and (self._loop or (now - start) * self._speed <= end):
+                t_now = self._t0 + (now - start) * self._speed
+                offset = 0.0
+                if self._loop and len(times) > 1:
+                    span = times[-1] - times[0]
+                    lap = span + span / (len(times) - 1)  # as read() shifts a loop
+                    offset = max(0.0, math.floor((t_now - times[0]) / lap)) * lap
+                    if t_now > times[-1] + offset:
+                        offset += lap
+                i = int(np.searchsorted(times + offset, t_now))
+                if i < len(times):  # frames of this camera are still to come: join
+                    self._start, self._i, self._offset = start, i, offset
+                    return
+            _CLOCKS[key] = self._start = now
 
     def _fault(self, problem: str):
         self.stats.errors += 1
