@@ -1040,7 +1040,8 @@ def _latency_figures(recv: list[tuple], status: dict | None) -> dict:
     if status is not None:
         out["status"] = {
             k: status.get(k)
-            for k in ("latency_ms", "stage_ms", "fps", "drops", "published", "state")
+            for k in ("latency_ms", "stage_ms", "latency_p99_ms", "stage_p99_ms", "group_span_ms", "fps",
+                      "drops", "published", "state")
             if k in status
         }
     if len(recv) < 2:
@@ -1361,6 +1362,17 @@ def _latency_lines(lat: dict, title: str) -> list[str]:
             f"publishing, {_f(c.get('lost_pct'), '.0f')}% lost); "
             f"daemon CPU {_f(lat.get('daemon_cpu_cores'), '.2f')} cores"
         )
+        status = lat.get("status") or {}
+        span, l99 = status.get("group_span_ms") or {}, status.get("latency_p99_ms") or {}
+        s99, sm = status.get("stage_p99_ms") or {}, status.get("stage_ms") or {}
+        if span or l99:
+            lines.append(
+                f"  where a pose's age comes from (mean / p99, ms): waiting for a group's last camera "
+                f"{_f(span.get('mean'))} / {_f(span.get('p99'))}; capture -> end of fuse "
+                f"{_f(st.get('fuse'))} / {_f(l99.get('fuse'))}; tracker step {_f(sm.get('track'))} / "
+                f"{_f(s99.get('track'))}; capture -> end of track {_f(st.get('track'))} / "
+                f"{_f(l99.get('track'))}"
+            )
         lines.append(
             f"  daemon STATUS: p50 {_f(st.get('p50'))} ms, p99 {_f(st.get('p99'))} ms; mean to end of "
             f"fuse {_f(st.get('fuse'))}, track {_f(st.get('track'))}, publish {_f(st.get('publish'))} ms"
@@ -1627,15 +1639,25 @@ def format_markdown(result: dict) -> str:
             f"({_f(lr['ceiling_fraction'] and 100 * lr['ceiling_fraction'], '.0f')} % of 3.1 G/s) |",
             "",
         ]
-    rows = []
+    rows, ages = [], []
     for key, name in (("latency", "simulated rig"), ("latency_replay", "replaying the recording")):
         lat = result.get(key)
         if not lat or "error" in lat:
             continue
         st = (lat.get("status") or {}).get("latency_ms") or {}
         sm = (lat.get("status") or {}).get("stage_ms") or {}
+        span = (lat.get("status") or {}).get("group_span_ms") or {}
+        l99 = (lat.get("status") or {}).get("latency_p99_ms") or {}
+        s99 = (lat.get("status") or {}).get("stage_p99_ms") or {}
         c = lat.get("client") or {}
         pd = lat.get("per_datagram") or {}
+        ages.append(
+            f"| {name} | {_f(span.get('mean'), '.0f')} / {_f(span.get('p99'), '.0f')} | "
+            f"{_f(st.get('fuse'), '.0f')} / {_f(l99.get('fuse'), '.0f')} | "
+            f"{_f(sm.get('track'), '.0f')} / {_f(s99.get('track'), '.0f')} | "
+            f"{_f(st.get('track'), '.0f')} / {_f(l99.get('track'), '.0f')} | "
+            f"{_f(st.get('publish'), '.0f')} / {_f(l99.get('publish'), '.0f')} |"
+        )
         rows.append(
             f"| {name} | {lat['poses']} | {_f(c.get('rate_hz'), '.1f')} | {_f(c.get('lost_pct'), '.0f')} | "
             f"{_f(pd.get('p50_ms'), '.0f')} / {_f(pd.get('p99_ms'), '.0f')} | "
@@ -1659,6 +1681,19 @@ def format_markdown(result: dict) -> str:
             *rows,
             "",
         ]
+        if ages:
+            out += [
+                "Where a pose's age comes from (STATUS; mean / p99, ms): the wait for a group's last "
+                "camera (the cameras run unsynchronised), capture to the end of fusion (that wait, the "
+                "wait for the tracker to be free, fusion), the tracker's step, capture to the end of "
+                "tracking and to the datagram sent:",
+                "",
+                "| daemon | group's last camera | to end of fuse | tracker step | to end of track "
+                "| to datagram |",
+                "| --- | --- | --- | --- | --- | --- |",
+                *ages,
+                "",
+            ]
     sw = result.get("sweep")
     if sw:
         out += [

@@ -436,6 +436,7 @@ class Pipeline:
         self.publish_q = DropOldestQueue(self.config.publish_queue, "publish")
         self.latency = {s: LatencyWindow() for s in ("fuse", "track", "publish")}
         self.duration = {s: LatencyWindow() for s in ("fuse", "track", "publish")}
+        self.group_span = LatencyWindow()  # first -> last frame of a group (host arrival)
         self.published = 0
         self.fuse_skipped = 0  # groups replaced by a newer one while the tracker was busy
         self.last_seq: int | None = None
@@ -483,8 +484,11 @@ class Pipeline:
                 group = newer[-1]
         t0 = time.monotonic()
         cloud = self.fuse(group)
-        host = min((f.host_ts for f in group.frames.values()), default=t0)
+        arrivals = [f.host_ts for f in group.frames.values()]
+        host = min(arrivals, default=t0)
         cloud.host_ts = host
+        if arrivals:
+            self.group_span.add(max(arrivals) - host)
         now = time.monotonic()
         self.duration["fuse"].add(now - t0)
         self.latency["fuse"].add(now - host)
@@ -576,11 +580,18 @@ class Pipeline:
             lat["p50"], lat["p99"] = p50, p99
         stage_ms = {s: self.duration[s].mean_ms() for s in ("fuse", "track", "publish")}
         stage_ms = {s: v for s, v in stage_ms.items() if v is not None}
+        # the tails, to see where a late pose lost its time
+        lat99 = {s: self.latency[s].percentile_ms(99) for s in ("fuse", "track", "publish")}
+        stage99 = {s: self.duration[s].percentile_ms(99) for s in ("fuse", "track", "publish")}
+        span = {"mean": self.group_span.mean_ms(), "p99": self.group_span.percentile_ms(99)}
         out: dict[str, Any] = {
             "fps": self._rate.hz(now),
             "cameras": cams,
             "latency_ms": lat,
             "stage_ms": stage_ms,
+            "latency_p99_ms": {s: v for s, v in lat99.items() if v is not None},
+            "stage_p99_ms": {s: v for s, v in stage99.items() if v is not None},
+            "group_span_ms": {k: v for k, v in span.items() if v is not None},
             "drops": {
                 "capture": capture_drops,
                 "fuse": int(gsum.get("groups_dropped", 0)) + self.fuse_skipped,
