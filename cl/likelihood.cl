@@ -151,15 +151,17 @@ __kernel void point_cost_sums(__global const floatV *restrict pts, __global cons
  *
  * ang: float4s; ang[0..2] = (row i of R_t, root_i - o_i) (the root joint relative to the
  * frame origin o), ang[3] = (s, e, l_up, 0) with s the side (-1 right, +1 left) and e the
- * hinge sign (+1 elbow, -1 knee); ang[4 + p] = the angles of particle p (flex, abd, twist,
- * bend), radians. */
-/* T0 (and T1 when NPARTS == 2): M_q of the limb's parts for the particle's angles a, from
- * the limb's rows r0..r2 (R_t, root - o) and lc = (s, e, l_up, -). */
-#define LIMB_TRANSFORMS(r0, r1, r2, lc, a)                                                   \
+ * hinge sign (+1 elbow, -1 knee); ang[4 + 2p], ang[5 + 2p] = the cosines and sines of
+ * particle p's angles (flex, abd, twist, bend): the host computes them, so that a work-item
+ * does no trigonometry (on a CPU a scalar sin or cos per work-item costs about as much as
+ * scoring a limb's few hundred points). */
+/* T0 (and T1 when NPARTS == 2): M_q of the limb's parts for the particle's angles (cosines
+ * ca, sines sa), from the limb's rows r0..r2 (R_t, root - o) and lc = (s, e, l_up, -). */
+#define LIMB_TRANSFORMS(r0, r1, r2, lc, ca, sa)                                              \
     const float s = lc.x;                                                                    \
-    const float cb = cos(a.x), sb = -sin(a.x);                                               \
-    const float cg = cos(s * a.y), sg = sin(s * a.y);                                        \
-    const float cd = cos(s * a.z), sd = sin(s * a.z);                                        \
+    const float cb = ca.x, sb = -sa.x;                                                       \
+    const float cg = ca.y, sg = s * sa.y;                                                    \
+    const float cd = ca.z, sd = s * sa.z;                                                    \
     /* columns of Ry(-flex) Rx(s abd) R0, then of L = that Rz(s twist) */                    \
     const float3 B0 = (float3)(cb, 0.0f, -sb);                                               \
     const float3 B1 = (float3)(-sb * sg, -cg, -cb * sg);                                     \
@@ -172,22 +174,21 @@ __kernel void point_cost_sums(__global const floatV *restrict pts, __global cons
     /* M = [U^T, -U^T root]: its rows are U's columns */                                     \
     const float16 T0 = (float16)(U0, -DOT3(U0, root), U1, -DOT3(U1, root), U2, -DOT3(U2, root), \
                                  0.0f, 0.0f, 0.0f, 0.0f);                                    \
-    LOWER_TRANSFORM(lc, a)
+    LOWER_TRANSFORM(lc, ca, sa)
 
 #define RT_TIMES(r0, r1, r2, v) (float3)(r0.x * (v).x + r0.y * (v).y + r0.z * (v).z, \
                                          r1.x * (v).x + r1.y * (v).y + r1.z * (v).z, \
                                          r2.x * (v).x + r2.y * (v).y + r2.z * (v).z)
 #define DOT3(u, v) ((u).x * (v).x + (u).y * (v).y + (u).z * (v).z)
 #if NPARTS == 2
-#define LOWER_TRANSFORM(lc, a)                                                               \
-    const float e = lc.y * a.w;                                                              \
-    const float ce = cos(e), se = sin(e);                                                    \
+#define LOWER_TRANSFORM(lc, ca, sa)                                                          \
+    const float ce = ca.w, se = lc.y * sa.w;                                                 \
     const float3 D0 = U0 * ce - U2 * se, D2 = U0 * se + U2 * ce;                             \
     const float3 mid = root + U2 * lc.z;                                                     \
     const float16 T1 = (float16)(D0, -DOT3(D0, mid), U1, -DOT3(U1, mid), D2, -DOT3(D2, mid), \
                                  0.0f, 0.0f, 0.0f, 0.0f);
 #else
-#define LOWER_TRANSFORM(lc, a) const float16 T1 = T0;
+#define LOWER_TRANSFORM(lc, ca, sa) const float16 T1 = T0;
 #endif
 
 #define PART_XF(q) ((q) == 0 ? T0 : T1)
@@ -196,8 +197,8 @@ __kernel void limb_cost_sums(__global const floatV *restrict pts, __global const
                              const int m, const int m_pad, const int nvec)
 {
     WORK_ITEM
-    const float4 r0 = ang[0], r1 = ang[1], r2 = ang[2], lc = ang[3], a = ang[4 + p];
-    LIMB_TRANSFORMS(r0, r1, r2, lc, a)
+    const float4 r0 = ang[0], r1 = ang[1], r2 = ang[2], lc = ang[3], ca = ang[4 + 2 * p], sa = ang[5 + 2 * p];
+    LIMB_TRANSFORMS(r0, r1, r2, lc, ca, sa)
     CHUNK_SUM(c * m_pad + p)
 }
 
@@ -208,8 +209,9 @@ __kernel void limb_cost_sums(__global const floatV *restrict pts, __global const
  * pts_all     the four planes of nvec_all vectors; limb l's points are vectors
  *             start_l .. start_l + nvec_l - 1 of each plane (nvec_l a multiple of BLOCK)
  * ang_all     five float4s per limb at 5 l: limb_cost_sums' four rows, then
- *             (start_l, nvec_l, 0, 0); then the angles of particle p of limb l at
- *             5 nl + l m + p (nl = global size 2)
+ *             (start_l, nvec_l, 0, 0); then the cosines and sines of the angles of
+ *             particle p of limb l at 5 nl + 2 (l m + p) and the float4 after (nl = global
+ *             size 2)
  * shape_all   NPARTS float16s per limb at NPARTS l
  * out         out[(l * n_chunks + c) * m_pad + p], n_chunks = global size 0 */
 __kernel void limbs_cost_sums(__global const floatV *restrict pts_all, __global const float4 *restrict ang_all,
@@ -230,8 +232,9 @@ __kernel void limbs_cost_sums(__global const floatV *restrict pts_all, __global 
     if (p >= m)
         return;
     const float4 r0 = ang[0], r1 = ang[1], r2 = ang[2], lc = ang[3];
-    const float4 a = ang_all[5 * (int)get_global_size(2) + l * m + p];
-    LIMB_TRANSFORMS(r0, r1, r2, lc, a)
+    const int pa = 5 * (int)get_global_size(2) + 2 * (l * m + p);
+    const float4 ca = ang_all[pa], sa = ang_all[pa + 1];
+    LIMB_TRANSFORMS(r0, r1, r2, lc, ca, sa)
     CHUNK_SUM((l * (int)get_global_size(0) + c) * m_pad + p)
 }
 #undef PART_XF
@@ -246,16 +249,18 @@ __kernel void limbs_cost_sums(__global const floatV *restrict pts_all, __global 
  * mdcad.model.kinematics.torso_world_to_part: R = Rz(yaw) Ry(pitch) Rx(roll), M = [R^T, -R^T p].
  *
  * ang: float4s; ang[3 (q - 1) + i] = row i of C_q (q = 1..NPARTS-1; rotation, translation);
- * then per particle two float4s at 3 (NPARTS - 1) + 2 p: (p - o, yaw), (pitch, roll, 0, 0)
- * with p the pelvis relative to the frame origin o (metres) and the angles in radians. */
+ * then per particle three float4s at 3 (NPARTS - 1) + 3 p: (p - o, cos yaw), (sin yaw, cos pitch,
+ * sin pitch, cos roll), (sin roll, 0, 0, 0); p is the pelvis relative to the frame origin o
+ * (metres); the host computes the cosines and sines (no trigonometry per work-item). */
 #define PART_XF(q) Tq[(q) < NPARTS ? (q) : 0]
 __kernel void torso_cost_sums(__global const floatV *restrict pts, __global const float4 *restrict ang,
                               __global const float16 *restrict shape, __global float *restrict out,
                               const int m, const int m_pad, const int nvec)
 {
     WORK_ITEM
-    const float4 a = ang[3 * (NPARTS - 1) + 2 * p], b = ang[3 * (NPARTS - 1) + 2 * p + 1];
-    const float cy = cos(a.w), sy = sin(a.w), cp = cos(b.x), sp = sin(b.x), cr = cos(b.y), sr = sin(b.y);
+    const int pa = 3 * (NPARTS - 1) + 3 * p;
+    const float4 a = ang[pa], b = ang[pa + 1];
+    const float cy = a.w, sy = b.x, cp = b.y, sp = b.z, cr = b.w, sr = ang[pa + 2].x;
     /* rows of R^T = columns of R */
     const float3 W0 = (float3)(cy * cp, sy * cp, -sp);
     const float3 W1 = (float3)(cy * sp * sr - sy * cr, sy * sp * sr + cy * cr, cp * sr);

@@ -144,6 +144,15 @@ def part_classes(packed: np.ndarray) -> list[int]:
     return out
 
 
+def _cos_sin_rows(angles: np.ndarray, out: np.ndarray) -> None:
+    """``out`` ``(m, 2, 4)`` float32 rows: the cosines, then the sines of ``(m, 4)`` angles.
+    In float32, as the kernel would compute them: NumPy's float32 sin and cos are vectorised
+    (~15x faster than float64 here)."""
+    a = np.asarray(angles, dtype=np.float32)
+    np.cos(a, out=out[:, 0])
+    np.sin(a, out=out[:, 1])
+
+
 class PreparedPoints:
     """A prepared subset of the frame's points on the device (what :meth:`prepare` returns).
 
@@ -423,12 +432,12 @@ class OpenCLLikelihood:
         if a.ndim != 2 or a.shape[1] != 4:
             raise ValueError(f"angles must have shape (m, 4), got {a.shape}")
         m = a.shape[0]
-        host = self._param_rows(4 + m)
+        host = self._param_rows(4 + 2 * m)
         arm = name.endswith("arm")
         host[0:3, 0:3] = np.asarray(R_t, dtype=np.float64)
         host[0:3, 3] = np.asarray(root, dtype=np.float64) - ctx.origin
         host[3] = (LIMB_SIDE[name], 1.0 if arm else -1.0, dims.upper_arm if arm else dims.upper_leg, 0.0)
-        host[4:] = a
+        _cos_sin_rows(a, host[4:].reshape(m, 2, 4))
         parts = tuple(PARTITION_PARTS[name][:k])
         return self._launch(ctx, parts, "limb", self._ang_buf, host, m, f"limb={name}")
 
@@ -491,7 +500,7 @@ class OpenCLLikelihood:
             consts = np.ascontiguousarray(self._constants[[q for n in names for q in PARTITION_PARTS[n][:2]]])
             sbuf = v[skey] = cl.Buffer(self.context, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,
                                        hostbuf=consts)  # fmt: skip
-        host = self._param_rows(5 * b + b * m)
+        host = self._param_rows(5 * b + 2 * b * m)
         for i, name in enumerate(names):
             arm = name.endswith("arm")
             r = host[5 * i: 5 * i + 5]
@@ -499,7 +508,7 @@ class OpenCLLikelihood:
             r[0:3, 3] = roots[i] - ctxs[i].origin
             r[3] = (LIMB_SIDE[name], 1.0 if arm else -1.0, dims.upper_arm if arm else dims.upper_leg, 0.0)
             r[4] = (starts[i], nvecs[i], 0.0, 0.0)
-        host[5 * b:] = a.reshape(b * m, 4)
+        _cos_sin_rows(a.reshape(b * m, 4), host[5 * b:].reshape(b * m, 2, 4))
         t = self.tuning
         L = t.local_size
         m_pad = -(-m // L) * L
@@ -545,12 +554,14 @@ class OpenCLLikelihood:
             raise ValueError(f"torso must have shape (m, 6), got {x.shape}")
         m = x.shape[0]
         h = 3 * (k - 1)
-        host = self._param_rows(h + 2 * m)
+        host = self._param_rows(h + 3 * m)
         host[:h] = C[:, :3, :].reshape(h, 4)
-        per = host[h:].reshape(m, 8)
+        per = host[h:].reshape(m, 12)
         per[:, 0:3] = x[:, 0:3] - ctx.origin
-        per[:, 3:6] = x[:, 3:6]
-        per[:, 6:8] = 0.0
+        r = x[:, 3:6].astype(np.float32)  # yaw, pitch, roll (float32 sin/cos are vectorised)
+        c, s = np.cos(r), np.sin(r)
+        per[:, 3:9:2], per[:, 4:9:2] = c, s  # (cos yaw, sin yaw, cos pitch, sin pitch, cos roll, sin roll)
+        per[:, 9:12] = 0.0
         return self._launch(ctx, parts, "torso", self._ang_buf, host, m, "torso")
 
     def _check_ctx(self, ctx) -> None:
