@@ -642,7 +642,8 @@ def track_run(
     per = per_stage(allf) if len(rows) else {k: 0.0 for k in STAGES}
     # all frames: "other" closes the sum to the loop's wall time per frame (1 / fps), which
     # includes the work after the last pose (the final grouping and the end of the stream)
-    per["other"] = 1e3 * elapsed / max(n, 1) - sum(v for k, v in per.items() if k != "other")
+    per["other"] = 1e3 * elapsed / max(n, 1) - sum(
+        v for k, v in per.items() if k != "other" and not (k == "fusion" and times.overlapped))
     lik_s = 1e-3 * float(A[:, 4].sum())
     lik_steady_s = 1e-3 * float(A[steady, 4].sum())
     return {
