@@ -181,3 +181,33 @@ def test_torso_subset_leaves_out_points_the_fixed_parts_explain():
     assert len(sub) == 50 and sub.min() >= 100 and np.all(np.diff(sub) > 0)
     assert np.array_equal(tr._torso_subset(np.r_[np.full(100, 0.01), np.full(40, 1.0)]), np.arange(100, 140))
     assert np.array_equal(tr._torso_subset(np.full(20, 0.01)), np.arange(20))
+
+
+def test_feet_tell_the_heading_of_someone_standing():
+    """The low points around the ankles (the feet, which the model lacks) lie in front of
+    them: positive facing the right way, negative turned round, None without feet points;
+    and they decide a heading race that the fit alone leaves open."""
+    from mdcad.model.kinematics import JOINT_INDEX
+
+    tr = Tracker(cfg(), CAMS, subject=DIMS)
+    x = rest_pose(position=(0.2, -0.1, STAND_Z), yaw=0.6)
+    joints = forward_kinematics(x, DIMS).joints[0]
+    fwd = np.array([np.cos(0.6), np.sin(0.6), 0.0])
+    rng = np.random.default_rng(2)
+    feet = []
+    for name in ("rankle", "lankle"):
+        a = joints[JOINT_INDEX[name]]
+        u = rng.uniform(-0.05, 0.15, 40)  # heel to toe along the foot
+        feet.append(a + u[:, None] * fwd + [0.0, 0.0, -0.03] + rng.normal(0, 0.01, (40, 3)))
+    pts = np.concatenate(feet).astype(np.float32)
+    ahead = tr._feet_forward(pts, x)
+    turned = x.copy()
+    turned[3] += np.pi
+    assert 0.03 < ahead < 0.07 and tr._feet_forward(pts, turned) == pytest.approx(-ahead, abs=1e-6)
+    assert tr._feet_forward(pts[::10], x) is None  # 8 points in all: too few at each ankle
+    assert tr._feet_forward(pts + np.float32([0, 0, 0.2]), x) is None  # nothing near the floor
+    rival = {"x": turned, "cost": [100.0, 99.0], "start": x[:2].copy(), "feet": [10 * ahead, -10 * ahead, 10]}
+    tr.x = x
+    assert not tr._rival_leads(rival)  # it fits 1 % better, but its feet point backwards
+    rival["feet"][2] = 5  # too few standing frames yet: the fit decides
+    assert tr._rival_leads(rival)

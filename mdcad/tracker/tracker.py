@@ -27,6 +27,7 @@ from mdcad.errors import CLError
 from mdcad.fusion.cloud import PointCloud
 from mdcad.likelihood.reference import LikelihoodParams, NumpyLikelihood
 from mdcad.model.kinematics import (
+    JOINT_INDEX,
     LOWER,
     PARTITION_PARTS,
     PARTITIONS,
@@ -72,6 +73,15 @@ RIVAL_MARGIN = 0.25
 #: unless that heading's fit is worse by more than the margin (a fraction of the cost).
 WALK_EVIDENCE = 0.15
 WALK_COST_MARGIN = 0.10
+#: A heading race between hypotheses that fit about equally well goes to the one whose feet
+#: (the low points around the ankles) lie this much further forwards on average (m), once
+#: FEET_FRAMES frames have shown both.
+FEET_MARGIN = 0.03
+FEET_FRAMES = 10
+#: A frame shows the feet of someone standing when the pelvis moved less than this (m) since
+#: the last frame and both knees are bent less than this (rad).
+STILL_STEP_M = 0.02
+STRAIGHT_KNEE = 0.35
 #: Pelvis travel within one second that lets a backwards-facing track be searched again.
 WALK_WINDOW_M = 0.30
 #: Frames over which the height of an unknown subject is estimated.
@@ -148,6 +158,7 @@ class Tracker:
         self._walk: deque = deque()  # (t, pelvis x, y) of the last second
         self._dt_scale = 1.0
         self._rival: dict | None = None
+        self._x_before: np.ndarray | None = None  # the last frame's estimate, while a frame is tracked
         self._redetect_wait: dict[str, tuple[int, int]] = {}  # limb -> (next frame, backoff)
         self.timing: dict[str, float] = defaultdict(float)  # accumulated seconds per stage
         self._sig = {k: np.asarray(v, dtype=np.float64) for k, v in self.config.sigmas.items()}
@@ -511,6 +522,7 @@ class Tracker:
             self.low = 0
         else:
             before, inits = self.x.copy(), self.initialisations
+            self._x_before = before
             self._predict(dt)
             self._track(pts)
             if self._rival is not None:
@@ -574,6 +586,7 @@ class Tracker:
         way; one frame cannot tell, but the joint limits (knees and elbows bend one way)
         make the wrong heading fit worse as soon as the person moves."""
         cfg, rival = self.config, self._rival
+        mine_before, rival_before = self._x_before, rival["x"].copy()
         main_cost = float(self._costs(W=self._W).min(axis=0).sum())
         mine = (self.x, self.particles, self._W)
         self.x, self.particles, self._W = rival["x"], rival["particles"], rival["W"]
@@ -584,6 +597,14 @@ class Tracker:
         rival["cost"][0] += main_cost
         rival["cost"][1] += rival_cost
         rival["frames"] += 1
+        # the feet tell the heading only while the person stands (a stride's feet and knees
+        # mislead it): both hypotheses' pelvis nearly still since the last frame, legs straight
+        still = mine_before is not None and all(
+            np.linalg.norm(h[0:2] - p[0:2]) < STILL_STEP_M and max(abs(h[17]), abs(h[21])) < STRAIGHT_KNEE
+            for h, p in ((self.x, mine_before), (rival["x"], rival_before)))  # fmt: skip
+        feet = (self._feet_forward(pts, self.x), self._feet_forward(pts, rival["x"])) if still else (None,)
+        if None not in feet:
+            rival["feet"] = [a + b for a, b in zip(rival.get("feet", [0.0, 0.0, 0]), (*feet, 1), strict=True)]
         step = self.x[:2] - rival["start"]
         if np.linalg.norm(step) >= WALK_EVIDENCE:
             facing = [float(np.cos(h[3]) * step[0] + np.sin(h[3]) * step[1]) for h in (self.x, rival["x"])]
@@ -604,6 +625,8 @@ class Tracker:
             rival["particles"], self.particles = self.particles, rival["particles"]
             rival["W"], self._W = self._W, rival["W"]
             rival["cost"].reverse()
+            if "feet" in rival:
+                rival["feet"][0:2] = rival["feet"][1::-1]
             self.heading_switches += 1
         if rival["frames"] >= cfg.verify_frames:
             self._rival = None
@@ -646,7 +669,10 @@ class Tracker:
         By the clouds explained so far (the lower summed cost), except that once the pelvis
         has moved ``WALK_EVIDENCE`` metres since the initialisation, a person is taken to
         walk forwards: the heading that faces the way the pelvis went wins unless its fit is
-        worse by more than ``WALK_COST_MARGIN``."""
+        worse by more than ``WALK_COST_MARGIN``. Else, feet reach forwards from the ankles:
+        the heading whose ankles have the low points near them in front, by ``FEET_MARGIN``
+        more on average over the frames raced, wins on the same condition (someone standing
+        still fits the nearly symmetric model facing either way almost equally well)."""
         main_cost, rival_cost = rival["cost"]
         step = self.x[:2] - rival["start"]
         if np.linalg.norm(step) >= WALK_EVIDENCE:
@@ -655,7 +681,33 @@ class Tracker:
                 return True
             if facing[1] < 0 < facing[0] and main_cost <= (1 + WALK_COST_MARGIN) * rival_cost:
                 return False
+        feet = rival.get("feet")
+        if feet is not None and feet[2] >= FEET_FRAMES:
+            ahead = (feet[1] - feet[0]) / feet[2]  # the rival's feet lie this much further forwards
+            if ahead > FEET_MARGIN and rival_cost <= (1 + WALK_COST_MARGIN) * main_cost:
+                return True
+            if -ahead > FEET_MARGIN and main_cost <= (1 + WALK_COST_MARGIN) * rival_cost:
+                return False
         return rival_cost < main_cost
+
+    def _feet_forward(self, pts: np.ndarray, x: np.ndarray) -> float | None:
+        """How far (m) the points near the floor around the ankles lie in front of them, for
+        pose ``x`` (mean over both ankles of the points within 0.25 m horizontally and less
+        than 0.06 m above the ankle joint). The feet, which the 9-part model lacks, reach
+        some 0.1-0.15 m forwards of the ankles and the heels 0.05 m backwards, so this is
+        positive facing the right way. None when either ankle has fewer than 8 such points
+        (feet out of view or lost in the floor)."""
+        joints = forward_kinematics(x, self.dims).joints[0]
+        forward = np.array([np.cos(x[3]), np.sin(x[3])])
+        values = []
+        for name in ("rankle", "lankle"):
+            a = joints[JOINT_INDEX[name]]
+            d = pts[:, :2] - a[:2]
+            near = (np.einsum("ij,ij->i", d, d) < 0.25**2) & (pts[:, 2] < a[2] + 0.06)
+            if np.count_nonzero(near) < 8:
+                return None
+            values.append(float(np.mean(d[near] @ forward)))
+        return 0.5 * (values[0] + values[1])
 
     def _update_dims(self, pts: np.ndarray) -> None:
         if self.subject_given:
