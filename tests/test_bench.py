@@ -268,7 +268,10 @@ def test_tiny_run_has_the_documented_json_structure(tmp_path):
     argv = ["track", e2e["recording"], "--out", str(ref), "--particles", "40", "--seed", "0", "--quiet"]
     assert track.run(build_parser("track").parse_args(argv)) == 0
     assert ref.read_text() == (tmp_path / "e2e_run1.jsonl").read_text()
-    assert sum(run["stages_ms"].values()) == pytest.approx(1e3 * run["elapsed_s"] / run["frames"], rel=1e-6)
+    # the stages add up to the loop's wall time per frame; fusion ran on its own thread beside it
+    assert run["fusion_overlapped"] is True and run["stages_ms"]["fusion"] > 0
+    in_loop = sum(v for k, v in run["stages_ms"].items() if k != "fusion")
+    assert in_loop == pytest.approx(1e3 * run["elapsed_s"] / run["frames"], rel=1e-6)
     lr = doc["likelihood_ratio"]
     assert lr["calls"] >= lr["calls_on_numpy"] >= 1 and lr["ratio"] > 0
     assert sum(g["calls"] for g in lr["by_parts"]) == lr["calls"]
