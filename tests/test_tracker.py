@@ -211,3 +211,25 @@ def test_feet_tell_the_heading_of_someone_standing():
     assert not tr._rival_leads(rival)  # it fits 1 % better, but its feet point backwards
     rival["feet"][2] = 5  # too few standing frames yet: the fit decides
     assert tr._rival_leads(rival)
+
+
+def test_walking_backwards_check_leaves_side_steps_alone():
+    """A track whose pelvis goes 0.4 m in 0.8 s straight behind its heading is searched again
+    facing the way it went; a step 130 degrees off the heading (a side step, a sideways sway
+    while running) is not walking backwards and leaves the track as it is."""
+    tr = Tracker(cfg(), CAMS, subject=DIMS)
+    searched = []
+    tr.initialise = lambda pts, heading=None: searched.append(heading) or 1.0
+    tr._costs = lambda x=None, W=None: np.ones((9, 10))
+    for direction, expected in ((130.0, False), (180.0, True)):
+        searched.clear()
+        tr._walk.clear()
+        tr.x = rest_pose(position=(0.0, 0.0, STAND_Z), yaw=0.0)
+        tr._W = forward_kinematics(tr.x, DIMS).world_to_part()[0]
+        u = np.array([np.cos(np.radians(direction)), np.sin(np.radians(direction))])
+        for k in range(25):
+            tr.x[0:2] = 0.5 * (k / 30) * u
+            tr._check_walking_backwards(np.zeros((10, 3), np.float32), k / 30)
+        assert bool(searched) is expected
+        if expected:
+            assert abs(np.cos(searched[0]) + 1.0) < 1e-9  # facing the way it went: 180 degrees

@@ -82,7 +82,10 @@ FEET_FRAMES = 10
 #: the last frame and both knees are bent less than this (rad).
 STILL_STEP_M = 0.02
 STRAIGHT_KNEE = 0.35
-#: Pelvis travel within one second that lets a backwards-facing track be searched again.
+#: Pelvis travel within one second that lets a backwards-facing track be searched again,
+#: when its direction is within ~37 degrees of straight behind the track's heading (cosine
+#: below this): a side step, or a sideways sway while running, is not walking backwards.
+BACKWARDS_COS = -0.8
 WALK_WINDOW_M = 0.30
 #: Frames over which the height of an unknown subject is estimated.
 HEIGHT_FRAMES = 15
@@ -647,7 +650,7 @@ class Tracker:
         if dist < WALK_WINDOW_M:
             return
         facing = float(np.cos(self.x[3]) * step[0] + np.sin(self.x[3]) * step[1]) / dist
-        if facing > -0.5:
+        if facing > BACKWARDS_COS:
             return
         saved = (self.x.copy(), {k: v.copy() for k, v in self.particles.items()}, self._W)
         before = float(self._costs(W=self._W).min(axis=0).sum())
