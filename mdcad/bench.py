@@ -470,8 +470,7 @@ class CapturingLikelihood(CountingLikelihood):
             )
         return out
 
-    def evaluate_limb(self, ctx, name, R_t, root, angles, dims, k=2) -> np.ndarray:
-        out = super().evaluate_limb(ctx, name, R_t, root, angles, dims, k)
+    def _record_limb(self, ctx, name, R_t, root, angles, dims, k) -> None:
         if self.armed and id(ctx) in self._ctx_ids:
             from mdcad.model.kinematics import PARTITION_PARTS, limb_world_to_part
 
@@ -479,19 +478,16 @@ class CapturingLikelihood(CountingLikelihood):
                     dims, int(k))  # fmt: skip
             self.calls_seen.append(_Call(self._ctx_ids[id(ctx)], limb_world_to_part(*limb),
                                          tuple(PARTITION_PARTS[name][:k]), limb))  # fmt: skip
+
+    def evaluate_limb(self, ctx, name, R_t, root, angles, dims, k=2) -> np.ndarray:
+        out = super().evaluate_limb(ctx, name, R_t, root, angles, dims, k)
+        self._record_limb(ctx, name, R_t, root, angles, dims, k)
         return out
 
     def evaluate_limbs(self, ctxs, names, R_t, roots, angles, dims) -> np.ndarray:
         out = super().evaluate_limbs(ctxs, names, R_t, roots, angles, dims)
-        if self.armed:  # recorded as one limb call per limb: the replay scores each alone
-            from mdcad.model.kinematics import PARTITION_PARTS, limb_world_to_part
-
-            for c, name, root, a in zip(ctxs, names, roots, angles, strict=True):
-                if id(c) in self._ctx_ids:
-                    limb = (name, np.array(R_t, copy=True), np.array(root, copy=True), np.array(a, copy=True),
-                            dims, 2)  # fmt: skip
-                    self.calls_seen.append(_Call(self._ctx_ids[id(c)], limb_world_to_part(*limb),
-                                                 tuple(PARTITION_PARTS[name][:2]), limb))  # fmt: skip
+        for c, name, root, a in zip(ctxs, names, roots, angles, strict=True):  # the replay scores each alone
+            self._record_limb(c, name, R_t, root, a, dims, 2)
         return out
 
     def evaluate_torso(self, ctx, torso, rel, parts) -> np.ndarray:
@@ -629,21 +625,24 @@ def track_run(
     A = np.array([r[:8] for r in rows], dtype=np.float64).reshape(-1, 8)
     init = np.array([r[8] for r in rows], dtype=bool)
 
+    def in_loop(d: dict) -> float:
+        """The stages' sum within the loop's time: fused on its own thread (iter_poses'
+        overlap), fusion is not part of it."""
+        return sum(v for k, v in d.items() if k != "other" and not (k == "fusion" and times.overlapped))
+
     def per_stage(sel: np.ndarray) -> dict:
         if not sel.any():
             return {}
         m = A[sel].mean(axis=0)
         d = {"read": m[1], "fusion": m[2], "likelihood": m[4], "filter_rest": m[3] - m[4], "publish": m[5]}
-        # fused on its own thread (iter_poses' overlap): fusion is not part of the loop's time
-        d["other"] = m[0] - sum(v for k, v in d.items() if not (k == "fusion" and times.overlapped))
+        d["other"] = m[0] - in_loop(d)
         return {k: float(v) for k, v in d.items()}
 
     allf, steady = np.ones(len(rows), dtype=bool), ~init
     per = per_stage(allf) if len(rows) else {k: 0.0 for k in STAGES}
     # all frames: "other" closes the sum to the loop's wall time per frame (1 / fps), which
     # includes the work after the last pose (the final grouping and the end of the stream)
-    per["other"] = 1e3 * elapsed / max(n, 1) - sum(
-        v for k, v in per.items() if k != "other" and not (k == "fusion" and times.overlapped))
+    per["other"] = 1e3 * elapsed / max(n, 1) - in_loop(per)
     lik_s = 1e-3 * float(A[:, 4].sum())
     lik_steady_s = 1e-3 * float(A[steady, 4].sum())
     return {

@@ -50,7 +50,7 @@ import math
 import threading
 import time
 from collections import deque
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -63,6 +63,7 @@ __all__ = [
     "GroupingConfig",
     "group_frames",
     "group_stamps",
+    "offline_groups",
     "group_recording",
 ]
 
@@ -382,24 +383,23 @@ class _Stamp:
     index: int
 
 
-def _offline(items: list, cameras: Sequence[str], config: GroupingConfig | None) -> tuple[list, FrameGrouper]:
+def offline_groups(items: Iterable, cameras: Sequence[str],
+                   config: GroupingConfig | None = None) -> Iterator[FrameGroup]:  # fmt: skip
+    """Stream the groups of time-ordered items (frames, or anything with ``camera`` and
+    ``t``) on the capture-time clock ``t``. Offline every later frame is known, so a group
+    closes once the stream passes its deadline, as live with no transport delay."""
     cfg = config or GroupingConfig()
     tol, dl = cfg.resolved()
-    # Offline every future frame is known: a group closes once the stream passes its deadline,
-    # as live with no transport delay.
-    g = FrameGrouper(
-        cameras, GroupingConfig(**{**cfg.__dict__, "tolerance": tol, "deadline": dl}), clock="t"
-    )
-    items.sort(key=lambda f: (float(f.t), cameras.index(f.camera) if f.camera in cameras else -1))
-    out: list[FrameGroup] = []
+    g = FrameGrouper(cameras, GroupingConfig(**{**cfg.__dict__, "tolerance": tol, "deadline": dl}), clock="t")
     for f in items:
-        with g._cond:
-            g._emit_ready(float(f.t) - 1e-12)
-            g._push_locked(f.camera, float(f.t), f, float(f.t))
-            out.extend(g._ready)
-            g._ready.clear()
-    out.extend(g.flush())
-    return out, g
+        yield from g.poll(float(f.t) - 1e-12)
+        g.push(f, float(f.t))
+    yield from g.flush()
+
+
+def _offline(items: list, cameras: Sequence[str], config: GroupingConfig | None) -> list[FrameGroup]:
+    items.sort(key=lambda f: (float(f.t), cameras.index(f.camera) if f.camera in cameras else -1))
+    return list(offline_groups(items, cameras, config))
 
 
 def group_frames(frames: Iterable[Frame], cameras: Sequence[str] | None = None,
@@ -407,8 +407,7 @@ def group_frames(frames: Iterable[Frame], cameras: Sequence[str] | None = None,
     """Deterministic offline grouping of frames by capture time ``t`` (the same rule as live)."""
     items = list(frames)
     cams = tuple(cameras) if cameras is not None else tuple(dict.fromkeys(f.camera for f in items))
-    groups, _ = _offline(items, cams, config)
-    return groups
+    return _offline(items, cams, config)
 
 
 def group_stamps(stamps: Mapping[str, Sequence[float]],
@@ -416,7 +415,7 @@ def group_stamps(stamps: Mapping[str, Sequence[float]],
     """Offline grouping of per-camera capture times; returns camera -> frame index groups."""
     cams = tuple(stamps)
     items = [_Stamp(c, float(t), i) for c in cams for i, t in enumerate(stamps[c])]
-    groups, _ = _offline(items, cams, config)
+    groups = _offline(items, cams, config)
     return [IndexGroup(g.seq, g.t, {c: f.index for c, f in g.frames.items()}, g.missing, g.reference)
             for g in groups]  # fmt: skip
 

@@ -144,6 +144,17 @@ def part_classes(packed: np.ndarray) -> list[int]:
     return out
 
 
+def _limb_rows(out: np.ndarray, name: str, R_t: np.ndarray, root: np.ndarray, origin: np.ndarray,
+               dims) -> None:
+    """``out`` ``(4, 4)`` float32: a limb kernel's fixed rows (``limb_cost_sums`` in
+    likelihood.cl): rows of R_t with the root joint relative to the frame origin, then
+    (side, hinge sign, upper bone length, 0)."""
+    arm = name.endswith("arm")
+    out[0:3, 0:3] = np.asarray(R_t, dtype=np.float64)
+    out[0:3, 3] = np.asarray(root, dtype=np.float64) - origin
+    out[3] = (LIMB_SIDE[name], 1.0 if arm else -1.0, dims.upper_arm if arm else dims.upper_leg, 0.0)
+
+
 def _cos_sin_rows(angles: np.ndarray, out: np.ndarray) -> None:
     """``out`` ``(m, 2, 4)`` float32 rows: the cosines, then the sines of ``(m, 4)`` angles.
     In float32, as the kernel would compute them: NumPy's float32 sin and cos are vectorised
@@ -433,10 +444,7 @@ class OpenCLLikelihood:
             raise ValueError(f"angles must have shape (m, 4), got {a.shape}")
         m = a.shape[0]
         host = self._param_rows(4 + 2 * m)
-        arm = name.endswith("arm")
-        host[0:3, 0:3] = np.asarray(R_t, dtype=np.float64)
-        host[0:3, 3] = np.asarray(root, dtype=np.float64) - ctx.origin
-        host[3] = (LIMB_SIDE[name], 1.0 if arm else -1.0, dims.upper_arm if arm else dims.upper_leg, 0.0)
+        _limb_rows(host[0:4], name, R_t, root, ctx.origin, dims)
         _cos_sin_rows(a, host[4:].reshape(m, 2, 4))
         parts = tuple(PARTITION_PARTS[name][:k])
         return self._launch(ctx, parts, "limb", self._ang_buf, host, m, f"limb={name}")
@@ -502,12 +510,8 @@ class OpenCLLikelihood:
                                        hostbuf=consts)  # fmt: skip
         host = self._param_rows(5 * b + 2 * b * m)
         for i, name in enumerate(names):
-            arm = name.endswith("arm")
-            r = host[5 * i: 5 * i + 5]
-            r[0:3, 0:3] = np.asarray(R_t, dtype=np.float64)
-            r[0:3, 3] = roots[i] - ctxs[i].origin
-            r[3] = (LIMB_SIDE[name], 1.0 if arm else -1.0, dims.upper_arm if arm else dims.upper_leg, 0.0)
-            r[4] = (starts[i], nvecs[i], 0.0, 0.0)
+            _limb_rows(host[5 * i: 5 * i + 4], name, R_t, roots[i], ctxs[i].origin, dims)
+            host[5 * i + 4] = (starts[i], nvecs[i], 0.0, 0.0)
         _cos_sin_rows(a.reshape(b * m, 4), host[5 * b:].reshape(b * m, 2, 4))
         t = self.tuning
         L = t.local_size

@@ -273,8 +273,7 @@ def clamp_to_limits(poses: np.ndarray) -> np.ndarray:
     :func:`constrain_arms`) on ``(m, 22)`` poses; returns a new array."""
     out = np.clip(np.atleast_2d(np.asarray(poses, dtype=np.float64)), LOWER, UPPER)
     for arm in (slice(6, 10), slice(10, 14)):
-        sub = out[:, arm].copy()
-        out[:, arm] = constrain_arms(sub)
+        constrain_arms(out[:, arm])  # in place, through the view
     return out.reshape(np.shape(poses)) if np.ndim(poses) == 1 else out
 
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 from mdcad.fusion.cloud import PointCloud
 from mdcad.fusion.fusion import Fusion, FusionConfig
-from mdcad.fusion.grouping import FrameGroup, FrameGrouper, GroupingConfig
+from mdcad.fusion.grouping import FrameGroup, GroupingConfig, offline_groups
 from mdcad.sensors.base import Frame
 from mdcad.tracker.pose import PoseEstimate
 from mdcad.tracker.tracker import Tracker
@@ -70,18 +70,10 @@ def prefetch(items: Iterable, depth: int = 6) -> Iterator:
 
 def iter_groups(frames: Iterable[Frame], cameras: list[str],
                 config: GroupingConfig | None = None) -> Iterator[FrameGroup]:  # fmt: skip
-    """Stream the groups of time-ordered frames, using ``t`` as the clock.
-
-    Offline every later frame is known, so a group closes as soon as the stream passes
-    its deadline (as live, with no transport delay)."""
-    cfg = config or GroupingConfig()
-    tol, dl = cfg.resolved()
-    g = FrameGrouper(cameras, GroupingConfig(**{**cfg.__dict__, "tolerance": tol, "deadline": dl,
-                                                  "max_ready": 1_000_000}), clock="t")  # fmt: skip
-    for f in frames:
-        yield from g.poll(float(f.t) - 1e-12)
-        g.push(f, float(f.t))
-    yield from g.flush()
+    """Stream the groups of time-ordered frames, using ``t`` as the clock
+    (:func:`mdcad.fusion.grouping.offline_groups`: a group closes as soon as the stream
+    passes its deadline, as live with no transport delay)."""
+    return offline_groups(frames, cameras, config)
 
 
 @dataclass

@@ -161,7 +161,6 @@ class Tracker:
         self._walk: deque = deque()  # (t, pelvis x, y) of the last second
         self._dt_scale = 1.0
         self._rival: dict | None = None
-        self._x_before: np.ndarray | None = None  # the last frame's estimate, while a frame is tracked
         self._redetect_wait: dict[str, tuple[int, int]] = {}  # limb -> (next frame, backoff)
         self.timing: dict[str, float] = defaultdict(float)  # accumulated seconds per stage
         self._sig = {k: np.asarray(v, dtype=np.float64) for k, v in self.config.sigmas.items()}
@@ -181,19 +180,15 @@ class Tracker:
         self.timing["likelihood"] += time.perf_counter() - t0
         return ll
 
-    def _evaluate_torso(self, ctx, torso, rel, parts) -> np.ndarray:
-        """``(m,)`` scores of ``(m, 6)`` torso particles: the torso and the parts riding on
-        it (part -> torso ``rel``); the likelihood builds the transforms (on the device)."""
+    def _timed(self, call, *args):
+        """``call(*args)``, a likelihood call, its time counted in ``timing["likelihood"]``."""
         t0 = time.perf_counter()
-        ll = self.lik.evaluate_torso(ctx, torso, rel, parts)
+        out = call(*args)
         self.timing["likelihood"] += time.perf_counter() - t0
-        return ll
+        return out
 
     def _prepare(self, index, base):
-        t0 = time.perf_counter()
-        ctx = self.lik.prepare(index, None if base is None else base.astype(np.float32))
-        self.timing["likelihood"] += time.perf_counter() - t0
-        return ctx
+        return self._timed(self.lik.prepare, index, None if base is None else base.astype(np.float32))
 
     def _costs(self, x=None, W=None) -> np.ndarray:
         """``(9, n)`` every part's cost (d^2 or alpha^2) of every frame point at pose ``x``
@@ -203,9 +198,7 @@ class Tracker:
         cached = self._cost_cache
         if cached is not None and cached[0] == self.frames and np.array_equal(cached[1], W):
             return cached[2]  # the same pose on the same frame's points (read-only)
-        t0 = time.perf_counter()
-        C = self.lik.part_costs(W)
-        self.timing["likelihood"] += time.perf_counter() - t0
+        C = self._timed(self.lik.part_costs, W)
         C.flags.writeable = False
         self._cost_cache = (self.frames, np.array(W, copy=True), C)
         return C
@@ -227,11 +220,8 @@ class Tracker:
     def _limb_score(self, name, ctx, R_t, root):
         dims = self.dims
 
-        def score(p, k=2):
-            t0 = time.perf_counter()
-            ll = self.lik.evaluate_limb(ctx, name, R_t, root, p, dims, k)  # transforms built on the device
-            self.timing["likelihood"] += time.perf_counter() - t0
-            return ll
+        def score(p, k=2):  # the likelihood builds the transforms from the angles (on the device)
+            return self._timed(self.lik.evaluate_limb, ctx, name, R_t, root, p, dims, k)
 
         return score
 
@@ -288,7 +278,7 @@ class Tracker:
         rel = rigid_inverse(T[0]) @ T[list(TORSO_CONTEXT)]  # (k, 4, 4) part -> torso frame
         rel = np.concatenate([rel, np.eye(4)[None]])  # the head's shape frame is the torso's
         def score(p):
-            return self._evaluate_torso(ctx, p, rel, _TORSO_SCORED)
+            return self._timed(self.lik.evaluate_torso, ctx, p, rel, _TORSO_SCORED)
 
         P, est, _ = anneal(self.rng, self.particles["torso"], self._sig["torso"] * self._dt_scale, layers,
                            cfg.layer_decay,
@@ -356,11 +346,8 @@ class Tracker:
         ctxs = [j[5] for j in jobs]
         roots = np.stack([j[3] for j in jobs])
 
-        def score(p):
-            t0 = time.perf_counter()
-            ll = self.lik.evaluate_limbs(ctxs, names, R_t, roots, p, self.dims)  # one launch per alike set
-            self.timing["likelihood"] += time.perf_counter() - t0
-            return ll
+        def score(p):  # one launch per set of alike limbs
+            return self._timed(self.lik.evaluate_limbs, ctxs, names, R_t, roots, p, self.dims)
 
         return score
 
@@ -461,7 +448,7 @@ class Tracker:
         ctx = self._prepare(None, None)
 
         def torso_alone(p):
-            return self._evaluate_torso(ctx, p, None, (0,))
+            return self._timed(self.lik.evaluate_torso, ctx, p, None, (0,))
 
         hyps = []
         for yaw in yaws:
@@ -525,11 +512,10 @@ class Tracker:
             self.low = 0
         else:
             before, inits = self.x.copy(), self.initialisations
-            self._x_before = before
             self._predict(dt)
             self._track(pts)
             if self._rival is not None:
-                self._race(pts)
+                self._race(pts, before)
             self._check_walking_backwards(pts, cloud.t)
             if self.initialisations == inits:
                 self._update_velocity(before, dt)
@@ -580,16 +566,17 @@ class Tracker:
         v[3:] = np.clip(v[3:], -MAX_ANGULAR_SPEED, MAX_ANGULAR_SPEED)
         self._vel = v if self._vel is None else 0.5 * (self._vel + v)
 
-    def _race(self, pts: np.ndarray) -> None:
+    def _race(self, pts: np.ndarray, before: np.ndarray) -> None:
         """Track the rival heading hypothesis of the last initialisation beside the main one
         for ``verify_frames`` frames; whichever has explained the clouds better so far is
         the reported track, and the other is dropped at the end.
 
         A person seen mostly from one side fits the nearly symmetric model facing either
         way; one frame cannot tell, but the joint limits (knees and elbows bend one way)
-        make the wrong heading fit worse as soon as the person moves."""
+        make the wrong heading fit worse as soon as the person moves. ``before``: the main
+        track's estimate of the last frame."""
         cfg, rival = self.config, self._rival
-        mine_before, rival_before = self._x_before, rival["x"].copy()
+        rival_before = rival["x"].copy()
         main_cost = float(self._costs(W=self._W).min(axis=0).sum())
         mine = (self.x, self.particles, self._W)
         self.x, self.particles, self._W = rival["x"], rival["particles"], rival["W"]
@@ -602,12 +589,16 @@ class Tracker:
         rival["frames"] += 1
         # the feet tell the heading only while the person stands (a stride's feet and knees
         # mislead it): both hypotheses' pelvis nearly still since the last frame, legs straight
-        still = mine_before is not None and all(
+        still = all(
             np.linalg.norm(h[0:2] - p[0:2]) < STILL_STEP_M and max(abs(h[17]), abs(h[21])) < STRAIGHT_KNEE
-            for h, p in ((self.x, mine_before), (rival["x"], rival_before)))  # fmt: skip
-        feet = (self._feet_forward(pts, self.x), self._feet_forward(pts, rival["x"])) if still else (None,)
-        if None not in feet:
-            rival["feet"] = [a + b for a, b in zip(rival.get("feet", [0.0, 0.0, 0]), (*feet, 1), strict=True)]
+            for h, p in ((self.x, before), (rival["x"], rival_before)))  # fmt: skip
+        if still:
+            f_main, f_rival = self._feet_forward(pts, self.x), self._feet_forward(pts, rival["x"])
+            if f_main is not None and f_rival is not None:
+                feet = rival.setdefault("feet", [0.0, 0.0, 0])  # summed offsets (main, rival), frames
+                feet[0] += f_main
+                feet[1] += f_rival
+                feet[2] += 1
         step = self.x[:2] - rival["start"]
         if np.linalg.norm(step) >= WALK_EVIDENCE:
             facing = [float(np.cos(h[3]) * step[0] + np.sin(h[3]) * step[1]) for h in (self.x, rival["x"])]
@@ -677,20 +668,27 @@ class Tracker:
         more on average over the frames raced, wins on the same condition (someone standing
         still fits the nearly symmetric model facing either way almost equally well)."""
         main_cost, rival_cost = rival["cost"]
+
+        def by_evidence(rival_says: bool, main_says: bool) -> bool | None:
+            """The hypothesis the evidence points at, unless it fits worse by the margin."""
+            if rival_says and rival_cost <= (1 + WALK_COST_MARGIN) * main_cost:
+                return True
+            if main_says and main_cost <= (1 + WALK_COST_MARGIN) * rival_cost:
+                return False
+            return None
+
         step = self.x[:2] - rival["start"]
         if np.linalg.norm(step) >= WALK_EVIDENCE:
             facing = [float(np.cos(h[3]) * step[0] + np.sin(h[3]) * step[1]) for h in (self.x, rival["x"])]
-            if facing[0] < 0 < facing[1] and rival_cost <= (1 + WALK_COST_MARGIN) * main_cost:
-                return True
-            if facing[1] < 0 < facing[0] and main_cost <= (1 + WALK_COST_MARGIN) * rival_cost:
-                return False
+            walked = by_evidence(facing[0] < 0 < facing[1], facing[1] < 0 < facing[0])
+            if walked is not None:
+                return walked
         feet = rival.get("feet")
         if feet is not None and feet[2] >= FEET_FRAMES:
             ahead = (feet[1] - feet[0]) / feet[2]  # the rival's feet lie this much further forwards
-            if ahead > FEET_MARGIN and rival_cost <= (1 + WALK_COST_MARGIN) * main_cost:
-                return True
-            if -ahead > FEET_MARGIN and main_cost <= (1 + WALK_COST_MARGIN) * rival_cost:
-                return False
+            stood = by_evidence(ahead > FEET_MARGIN, -ahead > FEET_MARGIN)
+            if stood is not None:
+                return stood
         return rival_cost < main_cost
 
     def _feet_forward(self, pts: np.ndarray, x: np.ndarray) -> float | None:
