@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from mdcad.errors import SourceError
-from mdcad.sensors.base import REGISTRY, create
+from mdcad.sensors.base import REGISTRY, Frame, create
 from mdcad.sensors.simulated import SimulatedSource
 from mdcad.sim import SimulatedRig
 
@@ -133,3 +133,37 @@ def test_rendering_in_a_child_process_gives_the_same_frames_and_faults_cleanly()
     finally:
         src.close()
     assert src._renderer is None
+
+
+def test_the_renderer_process_works_one_frame_ahead_and_a_late_reader_gets_the_newest_frame():
+    """The frame after the one handed over is requested at once (rendered while it is not yet
+    due), handed over no earlier than its capture time, and equal to the frame rendered on
+    demand; a reader that falls behind gets the newest due frame, rendered then (the one drawn
+    ahead is discarded: the reference renders it too, to draw the same noise)."""
+    rig = SimulatedRig(cameras=2, seed=4)
+    ref = SimulatedRig(cameras=2, seed=4)
+    ref.prepare("k0")  # its one-off work now, so that comparing frames keeps up with the reader
+    src = SimulatedSource("k0", rig.camera("k0"), rig=rig, process=True)
+    src.open()
+    try:
+        assert src._renderer._pending == float(rig.frame_time("k0", src._next))  # requested on open
+
+        def read_and_compare(late: float = 0.0) -> Frame:
+            ahead = src._renderer._pending
+            time.sleep(late)
+            f = src.read(timeout=1.0)
+            assert f.host_ts - rig.clock_origin >= f.t  # not before its capture time
+            assert src._renderer._pending == float(rig.frame_time("k0", f.seq + 1))  # the next, ahead
+            if f.t != ahead:  # skipped: the frame drawn ahead was discarded
+                ref.render("k0", ahead)
+            want = ref.render("k0", f.t)
+            assert np.array_equal(f.depth_m, want[0]) and np.array_equal(f.labels, want[1])
+            return f
+
+        seqs = [read_and_compare().seq for _ in range(3)]
+        assert seqs == sorted(set(seqs))
+        dropped = src.stats.dropped
+        f = read_and_compare(late=0.12)  # three to four periods late
+        assert f.seq >= seqs[-1] + 3 and src.stats.dropped >= dropped + 2
+    finally:
+        src.close()

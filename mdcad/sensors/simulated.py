@@ -27,11 +27,21 @@ rig camera this source plays; default the source's name), ``rig`` (a SimulatedRi
 640x480 cameras and the sensor model at 30 Hz costs about half a core of NumPy in the
 rendering thread, which in the daemon's process competes with the tracker for the
 interpreter. With ``process`` each source starts one renderer process (``spawn``) that
-builds the same rig (same seed, motion, timing and noise streams, so the frames are
-identical, tested) and renders its camera on request into shared memory; the source
+builds the same rig (same seed, motion, timing and noise streams, so while the reader keeps
+up the frames are identical, tested) and renders its camera on request into shared memory; the source
 keeps the pacing and the stamps. Like a real camera's driver, the frames then cost the
 daemon a copy. A renderer that dies or stops answering is a camera fault (``SourceError``);
 reopening the source starts a new one.
+
+The renderer works **one frame ahead, at a lower priority** (``RENDERER_NICE``): as soon as a
+frame is handed over, the next one (whose capture time the rig's clock already knows) is
+requested, and the renderer process draws it in the time the tracker leaves idle. A real
+camera's frames are made by its own hardware; rendering them at the moment they are due
+instead took a core from the tracker's kernels at the worst moment and delayed each frame by
+its rendering time (5-8 ms, varying: the wait for a group's last camera varied with it). The
+frame is still handed over no earlier than its capture time, and ``host_ts`` is stamped then:
+a renderer that falls behind delays the frame, and the stamps say so. A reader that skips
+frames gets the newest due frame rendered on demand (the one rendered ahead is discarded).
 """
 
 from __future__ import annotations
@@ -74,6 +84,8 @@ def shared_rig(cameras: int = 2, motion: str | None = None, seed: int = 0, rate_
 #: Seconds a renderer process may take to start (imports, building the rig) and per frame.
 RENDERER_START_S = 60.0
 RENDERER_FRAME_S = 5.0
+#: Niceness added to a renderer process: it renders ahead in the time the tracker leaves idle.
+RENDERER_NICE = 10
 
 
 def _renderer_main(camera: str, shm_name: str) -> int:
@@ -94,6 +106,13 @@ def _renderer_main(camera: str, shm_name: str) -> int:
     # that dies closes it too. So the camera keeps delivering while the daemon shuts down.
     for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
         signal.signal(sig, signal.SIG_IGN)
+    try:  # the frames are rendered ahead of time, on cores nothing else wants: the tracker's first
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+    except (AttributeError, OSError):
+        try:
+            os.nice(RENDERER_NICE)
+        except OSError:
+            pass
     stdin, stdout = sys.stdin.buffer, sys.stdout.buffer
 
     def answer(text: str) -> None:
@@ -158,6 +177,7 @@ class _Renderer:
         self.name, self.camera = name, camera
         cam = rig.camera(camera)
         self.shape = (cam.height, cam.width)
+        self._pending: float | None = None  # capture time of the frame requested, not yet collected
         n = cam.width * cam.height
         params = {"cameras": len(rig.cameras), "motion": rig.motion, "seed": rig.seed, "sensor": rig.sensor,
                   "rate_hz": rig.rate_hz}  # fmt: skip
@@ -206,16 +226,30 @@ class _Renderer:
         if line != what:
             raise SourceError(self.name, f"simulated renderer failed: {line.removeprefix('error ')}")
 
-    def render(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """``(h, w)`` depth (metres) and labels of the frame at ``t``, copied out."""
+    def request(self, t: float) -> None:
+        """Ask for the frame at ``t`` without waiting for it (at most one request is pending:
+        an earlier one is collected and discarded first)."""
         import struct
 
+        if self._pending is not None:
+            self._collect()
         try:
             self._proc.stdin.write(struct.pack("<d", float(t)))
             self._proc.stdin.flush()
         except (OSError, ValueError):
             raise self._died() from None
+        self._pending = float(t)
+
+    def _collect(self) -> None:
+        self._pending = None
         self._expect("ok", RENDERER_FRAME_S)
+
+    def render(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(h, w)`` depth (metres) and labels of the frame at ``t``, copied out: the frame
+        requested ahead when it is that one, else rendered now."""
+        if self._pending != float(t):
+            self.request(t)
+        self._collect()
         return self._depth.copy(), self._labels.copy()
 
     def close(self) -> None:
@@ -295,6 +329,8 @@ class SimulatedSource(Source):
         self._next = max(0, int((now - phase) / period))
         while self._rig.frame_time(self._play, self._next) < now:
             self._next += 1
+        if self._renderer is not None:
+            self._renderer.request(float(self._rig.frame_time(self._play, self._next)))
         self._online = True
 
     def read(self, timeout: float = 1.0) -> Frame | None:
@@ -328,10 +364,16 @@ class SimulatedSource(Source):
                 self.stats.errors += 1
                 self.stats.last_error = str(exc)
                 raise SourceError(self.name, f"simulated frame {k} failed: {exc}") from exc
+            host_ts = time.monotonic()
             self._next = k + 1
             self.stats.frames += 1
+            if self._renderer is not None:  # the next frame is drawn while this one is used
+                try:
+                    self._renderer.request(float(rig.frame_time(cam, self._next)))
+                except SourceError as exc:  # reported by the next read; this frame is good
+                    log.debug("camera %s: render-ahead request failed: %s", self.name, exc)
             offset = rig.camera_clock_offset(cam)
-            return Frame(camera=self.name, seq=k, t=t, host_ts=time.monotonic(), device_ts=t + offset,
+            return Frame(camera=self.name, seq=k, t=t, host_ts=host_ts, device_ts=t + offset,
                          depth_m=depth, labels=labels)  # fmt: skip
 
     def _close_renderer(self) -> None:
