@@ -79,6 +79,27 @@ class DoubleTracker:
         return PoseEstimate(cloud.seq, cloud.t, False, np.zeros(22), np.ones((14, 3)), 1.0, len(cloud))
 
 
+class DeferringTracker(DoubleTracker):
+    """TEST DOUBLE: ``estimate`` takes ``delay`` s, ``finish`` (after the pose is queued)
+    ``finish_delay`` s more; records when each finish ended."""
+
+    def __init__(self, delay=0.0, finish_delay=0.0):
+        super().__init__(delay)
+        self.finish_delay = finish_delay
+        self.finished: dict[int, float] = {}
+        self._last = None
+
+    def estimate(self, cloud):
+        assert self._last is None, "estimate() before the last finish()"
+        self._last = cloud.seq
+        return self.step(cloud)
+
+    def finish(self):
+        time.sleep(self.finish_delay)
+        self.finished[self._last] = time.monotonic()
+        self._last = None
+
+
 def fake_fuse(group):
     """TEST DOUBLE of the fusion: an empty cloud carrying the group's times."""
     return PointCloud(
@@ -133,6 +154,35 @@ def test_stream_status_and_clean_stop():
         t0 = time.monotonic()
         stuck = d.stop()
         assert time.monotonic() - t0 < 2.0 and stuck == []
+
+
+def test_the_pose_goes_out_before_the_rest_of_the_tracker_step():
+    """A tracker with ``finish`` (re-detection, the heading race: work for the next frames)
+    gets it called after its pose is queued: the datagram's age holds ``estimate`` only, and
+    STATUS shows the deferred work's own time as ``stage_ms.finish``."""
+    parts = fake_parts()
+    parts.tracker = DeferringTracker(delay=0.002, finish_delay=0.012)
+    sent: dict[int, float] = {}
+    d = started(parts=parts)
+    inner = d.pipeline.publish
+
+    def publish(pose):
+        sent[int(pose.seq)] = time.monotonic()
+        inner(pose)
+
+    d.pipeline.publish = publish
+    try:
+        deadline = time.monotonic() + 5
+        while len(parts.tracker.finished) < 25 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        st = d.status()
+    finally:
+        d.stop()
+    both = [s for s in sent if s in parts.tracker.finished]
+    assert len(both) >= 20
+    assert all(sent[s] < parts.tracker.finished[s] for s in both)  # sent while finish() still ran
+    assert 10 <= st["stage_ms"]["finish"] < 100 and st["stage_ms"]["track"] < st["stage_ms"]["finish"]
+    assert st["stage_p99_ms"]["finish"] >= st["stage_ms"]["finish"]
 
 
 def test_listen_command_records_poses(tmp_path, capsys):

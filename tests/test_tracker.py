@@ -233,3 +233,26 @@ def test_walking_backwards_check_leaves_side_steps_alone():
         assert bool(searched) is expected
         if expected:
             assert abs(np.cos(searched[0]) + 1.0) < 1e-9  # facing the way it went: 180 degrees
+
+
+def test_a_limb_that_jumps_is_refound_by_finish_after_the_pose_is_out():
+    """estimate() reports the frame as the filter tracked it (the arm left behind: its points
+    are beyond the diffusion's reach); finish() re-detects the arm from the uniform prior, and
+    the next pose has it. step() is estimate() then finish()."""
+    from mdcad.model.kinematics import PARTITIONS
+
+    tr = Tracker(cfg(), CAMS, subject=DIMS)
+    x = pose_a()
+    for i in range(4):
+        tr.step(cloud(x, seq=i, t=i / 30))
+    y = x.copy()
+    y[list(PARTITIONS["rarm"])] = [-1.5, 0.3, 0.0, 1.2]  # the right arm swung up and out
+    est = tr.estimate(cloud(y, seq=4, t=4 / 30))
+    assert marker_error(est, y).max() > 0.4 and tr.redetections == 0
+    tr.finish()
+    assert tr.redetections == 1
+    assert np.linalg.norm(forward_kinematics(tr.x, DIMS).joints[0] - forward_kinematics(y, DIMS).joints[0],
+                          axis=1).max() < 0.08  # fmt: skip
+    tr.finish()  # nothing left to do
+    assert tr.redetections == 1
+    assert marker_error(tr.step(cloud(y, seq=5, t=5 / 30)), y).max() < 0.08

@@ -8,7 +8,7 @@
                     fuse thread:   FrameGrouper.get -> fuse(group) -> PointCloud
                       │ DropOldestQueue(track_queue)
                       v
-                    track thread:  tracker.step(cloud) -> PoseEstimate
+                    track thread:  tracker.estimate(cloud) -> PoseEstimate, then tracker.finish()
                       │ DropOldestQueue(publish_queue)
                       v
                     publish thread: publish(pose)  (non-blocking sendto, see server.PoseServer)
@@ -403,7 +403,9 @@ class Pipeline:
     ``sources``: the camera sources (one capture thread each); ``cameras``: the rig's
     :class:`~mdcad.geometry.Camera` objects by name (shape checks; may be empty).
     ``grouper``: a :class:`~mdcad.fusion.grouping.FrameGrouper` over the source names.
-    ``fuse(group) -> PointCloud``; ``tracker.step(cloud) -> PoseEstimate``;
+    ``fuse(group) -> PointCloud``; ``tracker.estimate(cloud) -> PoseEstimate`` and
+    ``tracker.finish()`` after the pose is queued for publishing (or ``tracker.step(cloud)``
+    for a tracker without ``finish``);
     ``publish(pose) -> None`` (must not block). ``on_lost()``: called in the track thread when
     the track becomes lost. ``max_track_hz`` from the config throttles the tracker (0 = unlimited).
     """
@@ -435,7 +437,7 @@ class Pipeline:
         self.track_q = DropOldestQueue(self.config.track_queue, "track")
         self.publish_q = DropOldestQueue(self.config.publish_queue, "publish")
         self.latency = {s: LatencyWindow() for s in ("fuse", "track", "publish")}
-        self.duration = {s: LatencyWindow() for s in ("fuse", "track", "publish")}
+        self.duration = {s: LatencyWindow() for s in ("fuse", "track", "finish", "publish")}
         self.group_span = LatencyWindow()  # first -> last frame of a group (host arrival)
         self.published = 0
         self.fuse_skipped = 0  # groups replaced by a newer one while the tracker was busy
@@ -506,7 +508,10 @@ class Pipeline:
                 return
             self._next_track = max(self._next_track + 1.0 / hz, time.monotonic())
         t0 = time.monotonic()
-        pose = self.tracker.step(cloud)
+        # the pose goes out first; the rest of the step (tracker.finish: re-detection, the
+        # heading race, re-initialisation) prepares the next frames and must not delay it
+        finish = getattr(self.tracker, "finish", None)
+        pose = self.tracker.estimate(cloud) if finish is not None else self.tracker.step(cloud)
         if pose.lost and not self._was_lost and self.on_lost is not None:
             self.on_lost()  # e.g. the fusion forgets where the person was, to pick them up afresh
         self._was_lost = bool(pose.lost)
@@ -515,6 +520,9 @@ class Pipeline:
         self.latency["track"].add(now - cloud.host_ts)
         self.last_success["track"] = now
         self.publish_q.put((pose, cloud.host_ts))
+        if finish is not None:
+            finish()
+            self.duration["finish"].add(time.monotonic() - now)
 
     def _publish_step(self) -> None:
         item = self.publish_q.get(timeout=0.1)
@@ -578,11 +586,11 @@ class Pipeline:
         p50, p99 = self.latency["publish"].percentile_ms(50), self.latency["publish"].percentile_ms(99)
         if p50 is not None:
             lat["p50"], lat["p99"] = p50, p99
-        stage_ms = {s: self.duration[s].mean_ms() for s in ("fuse", "track", "publish")}
+        stage_ms = {s: self.duration[s].mean_ms() for s in self.duration}
         stage_ms = {s: v for s, v in stage_ms.items() if v is not None}
         # the tails, to see where a late pose lost its time
         lat99 = {s: self.latency[s].percentile_ms(99) for s in ("fuse", "track", "publish")}
-        stage99 = {s: self.duration[s].percentile_ms(99) for s in ("fuse", "track", "publish")}
+        stage99 = {s: self.duration[s].percentile_ms(99) for s in self.duration}
         span = {"mean": self.group_span.mean_ms(), "p99": self.group_span.percentile_ms(99)}
         out: dict[str, Any] = {
             "fps": self._rate.hz(now),

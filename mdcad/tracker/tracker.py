@@ -162,6 +162,7 @@ class Tracker:
         self._dt_scale = 1.0
         self._rival: dict | None = None
         self._redetect_wait: dict[str, tuple[int, int]] = {}  # limb -> (next frame, backoff)
+        self._unfinished: tuple | None = None  # what finish() needs of the last estimate()
         self.timing: dict[str, float] = defaultdict(float)  # accumulated seconds per stage
         self._sig = {k: np.asarray(v, dtype=np.float64) for k, v in self.config.sigmas.items()}
 
@@ -332,13 +333,28 @@ class Tracker:
                 W[list(PARTITION_PARTS[name])] = limb_world_to_part(name, R_t[0], root, est[None],
                                                                     self.dims)[0]  # fmt: skip
             C = self._costs(W=W)
-            for (name, dof, base, root, wide, _), P in zip(jobs, Ps, strict=True):
-                if not init and cfg.redetect_points > 0:
-                    P, C = self._redetect_limb(name, x, W, C, head, base, wide, P, LOWER[dof], UPPER[dof],
-                                               R_t[0], root)  # fmt: skip
+            for (name, _, _, _, _, _), P in zip(jobs, Ps, strict=True):
                 self.particles[name] = np.array(P)
         self.x = x
         self._W = W
+
+    def _redetect_limbs(self, pts) -> None:
+        """:meth:`_redetect_limb` for each limb of the current estimate, one after another,
+        each against the costs of the pose with the limbs before it re-found."""
+        x, W = self.x.copy(), self._W.copy()
+        R_t, pelvis = torso_frame(x[None, 0:6])
+        C = self._costs(W=W)
+        head = self._head_cost(pts, x)
+        for name in LIMBS:
+            parts = PARTITION_PARTS[name]
+            dof = list(PARTITIONS[name])
+            base = np.minimum(C[[q for q in range(9) if q not in parts]].min(axis=0), head)
+            root = limb_root(name, R_t, pelvis, self.dims)[0]
+            wide = self._limb_subset(name, pts, base, root)
+            P, C = self._redetect_limb(name, x, W, C, head, base, wide, self.particles[name], LOWER[dof],
+                                       UPPER[dof], R_t[0], root)  # fmt: skip
+            self.particles[name] = np.array(P)
+        self.x, self._W = x, W
 
     def _limbs_score(self, jobs, R_t):
         """Score function of a batch of limb partitions: ``(b, m, 4)`` angles -> ``(b, m)``."""
@@ -485,7 +501,20 @@ class Tracker:
 
     # ------------------------------------------------------------------ per frame
     def step(self, cloud: PointCloud) -> PoseEstimate:
-        """Estimate the pose of one fused cloud; returns a :class:`PoseEstimate`."""
+        """Estimate the pose of one fused cloud; returns a :class:`PoseEstimate`.
+
+        The same as :meth:`estimate` followed by :meth:`finish`: the daemon publishes the
+        pose between the two, so that the work that only prepares the next frames does not
+        delay this frame's pose."""
+        pose = self.estimate(cloud)
+        self.finish()
+        return pose
+
+    def estimate(self, cloud: PointCloud) -> PoseEstimate:
+        """The pose of one fused cloud (the particle filter's step); call :meth:`finish`
+        before the next cloud."""
+        if self._unfinished is not None:
+            self.finish()
         t_start = time.perf_counter()
         lik_before = self.timing["likelihood"]
         cfg = self.config
@@ -507,33 +536,58 @@ class Tracker:
         dt = cloud.t - self._last_t if self._last_t is not None else 0.0
         self._dt_scale = float(np.clip(dt * cfg.rate_hz, 1.0, MAX_DT_SCALE)) if np.isfinite(dt) else 1.0
         self._last_t = cloud.t
+        before = None
         if self.x is None:
             self.initialise(pts)
             self.low = 0
         else:
-            before, inits = self.x.copy(), self.initialisations
+            before = self.x.copy()
             self._predict(dt)
             self._track(pts)
-            if self._rival is not None:
-                self._race(pts, before)
-            self._check_walking_backwards(pts, cloud.t)
-            if self.initialisations == inits:
-                self._update_velocity(before, dt)
         explained = float(np.mean(self._costs(W=self._W).min(axis=0) < cfg.alpha**2))
         lost = explained < cfg.lost_score
         self.low = self.low + 1 if lost else 0
+        self._unfinished = (cloud.seq, cloud.t, pts, before, dt, explained)
+        pose = self._output(cloud, pts, lost=lost, score=explained)
+        self._count_filter(t_start, lik_before)
+        return pose
+
+    def finish(self) -> None:
+        """The rest of the step of the last :meth:`estimate`, which only prepares the next
+        frames: re-detection of lost limbs, the rival heading's race, the walking-backwards
+        check, the velocity of the motion model, and re-initialisation of a lost track. Its
+        findings show from the next pose on (a limb re-found, a heading switched, a track
+        picked up afresh). Does nothing when there is nothing left to do."""
+        if self._unfinished is None:
+            return
+        seq, t, pts, before, dt, explained = self._unfinished
+        self._unfinished = None
+        t_start = time.perf_counter()
+        lik_before = self.timing["likelihood"]
+        cfg = self.config
+        if before is not None:
+            inits = self.initialisations
+            if cfg.redetect_points > 0:
+                self._redetect_limbs(pts)
+            if self._rival is not None:
+                self._race(pts, before)
+            self._check_walking_backwards(pts, t)
+            if self.initialisations == inits:
+                self._update_velocity(before, dt)
         if self.low >= cfg.lost_frames:
-            log.info("frame %d: track lost (explained %.2f); re-initialising", cloud.seq, explained)
-            saved = (self.x, self.particles)
+            log.info("frame %d: track lost (explained %.2f); re-initialising", seq, explained)
+            saved = (self.x, self.particles, self._W, self._rival)
             score = self.initialise(pts)
             if score >= explained:
-                explained, lost = score, score < cfg.lost_score
-                self.low = 0 if not lost else self.low
+                self.low = 0 if score >= cfg.lost_score else self.low
             else:
-                self.x, self.particles = saved
+                self.x, self.particles, self._W, self._rival = saved
+        self._count_filter(t_start, lik_before)
+
+    def _count_filter(self, t_start: float, lik_before: float) -> None:
+        """Add the time since ``t_start`` outside likelihood calls to ``timing["filter"]``."""
         total = time.perf_counter() - t_start
         self.timing["filter"] += total - (self.timing["likelihood"] - lik_before)
-        return self._output(cloud, pts, lost=lost, score=explained)
 
     def _predict(self, dt: float) -> None:
         """Move a fraction ``config.velocity`` of every partition's particles by the smoothed
