@@ -50,6 +50,24 @@ def test_survival_rule_hits_the_target_ess():
     assert survival_beta(np.zeros(10), 0.5) == 1.0
 
 
+def test_survival_rule_and_resampling_on_rows_agree_with_one_row_at_a_time():
+    """The batched forms (one bisection and one draw for b rows at once, as anneal_batch uses
+    them) give each row what the one-row forms give it."""
+    rng = np.random.default_rng(2)
+    ll = rng.normal(0, 40, (3, 500))
+    ll[2] = 7.0  # a flat row: any beta keeps every particle
+    betas = survival_beta(ll, [0.5, 0.05, 0.5])
+    want = [survival_beta(ll[0], 0.5), survival_beta(ll[1], 0.05), 1.0]
+    np.testing.assert_allclose(betas, want, rtol=1e-12)
+    w = normalised_weights(betas[:, None] * ll)
+    np.testing.assert_allclose(w.sum(axis=1), 1.0)
+    a, b = np.random.default_rng(9), np.random.default_rng(9)
+    rows = systematic_resample(a, w)
+    assert rows.shape == (3, 500)
+    for i in range(3):
+        np.testing.assert_array_equal(rows[i], systematic_resample(b, w[i]))
+
+
 def test_systematic_resampling_follows_the_weights():
     rng = np.random.default_rng(1)
     w = np.array([0.5, 0.25, 0.25, 0.0])

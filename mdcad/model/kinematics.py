@@ -161,26 +161,28 @@ def constrain_arms(angles: np.ndarray) -> np.ndarray:
     return a
 
 
-def rot_x(a: np.ndarray) -> np.ndarray:
-    """Rotation about x; ``a`` of any shape -> ``(*a.shape, 3, 3)``."""
+def _rotation(a: np.ndarray, i: int, j: int) -> np.ndarray:
+    """Rotation by ``a`` in the (i, j) plane, ``(*a.shape, 3, 3)``: R[i, j] = -sin, R[j, i] = sin."""
     a = np.asarray(a, dtype=np.float64)
     c, s = np.cos(a), np.sin(a)
-    o, z = np.ones_like(a), np.zeros_like(a)
-    return np.stack([o, z, z, z, c, -s, z, s, c], axis=-1).reshape(*a.shape, 3, 3)
+    R = np.zeros((*a.shape, 3, 3))
+    R[..., 3 - i - j, 3 - i - j] = 1.0
+    R[..., i, i] = R[..., j, j] = c
+    R[..., i, j], R[..., j, i] = -s, s
+    return R
+
+
+def rot_x(a: np.ndarray) -> np.ndarray:
+    """Rotation about x; ``a`` of any shape -> ``(*a.shape, 3, 3)``."""
+    return _rotation(a, 1, 2)
 
 
 def rot_y(a: np.ndarray) -> np.ndarray:
-    a = np.asarray(a, dtype=np.float64)
-    c, s = np.cos(a), np.sin(a)
-    o, z = np.ones_like(a), np.zeros_like(a)
-    return np.stack([c, z, s, z, o, z, -s, z, c], axis=-1).reshape(*a.shape, 3, 3)
+    return _rotation(a, 2, 0)
 
 
 def rot_z(a: np.ndarray) -> np.ndarray:
-    a = np.asarray(a, dtype=np.float64)
-    c, s = np.cos(a), np.sin(a)
-    o, z = np.ones_like(a), np.zeros_like(a)
-    return np.stack([c, -s, z, s, c, z, z, z, o], axis=-1).reshape(*a.shape, 3, 3)
+    return _rotation(a, 0, 1)
 
 
 #: A half turn about x: a part that hangs down (its z along the parent's -z), x still forward.

@@ -15,46 +15,56 @@ __all__ = ["survival_beta", "normalised_weights", "systematic_resample", "anneal
 
 
 def normalised_weights(logw: np.ndarray) -> np.ndarray:
-    """``exp(logw)`` normalised to sum 1, computed stably."""
-    w = np.exp(logw - np.max(logw))
-    return w / w.sum()
+    """``exp(logw)`` normalised to sum 1 (along the last axis), computed stably."""
+    w = np.exp(logw - np.max(logw, axis=-1, keepdims=True))
+    return w / w.sum(axis=-1, keepdims=True)
 
 
-def survival_beta(ll: np.ndarray, survival: float, iters: int = 11) -> float:
+def survival_beta(ll: np.ndarray, survival, iters: int = 11):
     """Annealing exponent beta such that the effective sample size is ``survival * m``.
 
     Deutscher's survival-rate rule: weights ``w_j = exp(beta * ll_j)``; the fraction
     ESS/m = (sum w)^2 / (m sum w^2) falls monotonically from 1 at beta = 0, and beta is
     found by bisection in log space. If all log-likelihoods are equal any beta gives ESS = m
-    and 1.0 is returned.
+    and 1.0 is returned. ``ll`` ``(m,)`` gives a float; ``(b, m)`` gives ``(b,)`` betas, one
+    per row, ``survival`` a number or ``(b,)`` targets (the rows are bisected together).
     """
     ll = np.asarray(ll, dtype=np.float64)
-    top = ll.max()
-    spread = float(top - ll.min())
-    if not np.isfinite(spread) or spread <= 1e-12:
-        return 1.0
-    d = ll - top  # <= 0: the weights exp(beta d) are at most 1
-    m = len(ll)
-    lo, hi = -6.0, 4.0  # log10 of beta * spread: survival targets in (0, 1) land well inside
+    rows = np.atleast_2d(ll)
+    b, m = rows.shape
+    target = np.broadcast_to(np.asarray(survival, dtype=np.float64), (b,))
+    top = rows.max(axis=1, keepdims=True)
+    spread = top[:, 0] - rows.min(axis=1)
+    flat = ~np.isfinite(spread) | (spread <= 1e-12)
+    scale = 1.0 / np.where(flat, 1.0, spread)
+    with np.errstate(invalid="ignore"):
+        d = np.where(flat[:, None], 0.0, rows - top)  # <= 0: the weights exp(beta d) are at most 1
+    lo, hi = np.full(b, -6.0), np.full(b, 4.0)  # log10 of beta * spread: targets in (0, 1) land well inside
     for _ in range(iters):
         mid = 0.5 * (lo + hi)
-        w = np.exp((10.0**mid / spread) * d)
-        total = w.sum()
-        if total * total / (m * np.dot(w, w)) > survival:
-            lo = mid
-        else:
-            hi = mid
-    return 10.0 ** (0.5 * (lo + hi)) / spread
+        w = np.exp((10.0**mid * scale)[:, None] * d)
+        total = w.sum(axis=1)
+        up = total * total / (m * np.einsum("ij,ij->i", w, w)) > target
+        lo, hi = np.where(up, mid, lo), np.where(up, hi, mid)
+    beta = np.where(flat, 1.0, 10.0 ** (0.5 * (lo + hi)) * scale)
+    return float(beta[0]) if ll.ndim == 1 else beta
 
 
 def systematic_resample(rng: np.random.Generator, weights: np.ndarray, m: int | None = None) -> np.ndarray:
-    """Indices of ``m`` particles drawn by systematic resampling from normalised ``weights``."""
-    n = len(weights)
+    """Indices of ``m`` particles drawn by systematic resampling from normalised ``weights``:
+    ``(n,)`` weights give ``(m,)`` indices; ``(b, n)`` give ``(b, m)``, row by row, one
+    uniform number per row (the same numbers as ``b`` calls on the rows)."""
+    w = np.atleast_2d(np.asarray(weights, dtype=np.float64))
+    b, n = w.shape
     m = n if m is None else m
-    positions = (rng.random() + np.arange(m)) / m
-    cum = np.cumsum(weights)
-    cum[-1] = 1.0
-    return np.minimum(np.searchsorted(cum, positions, side="right"), n - 1)
+    positions = (rng.random(b)[:, None] + np.arange(m)) / m
+    cum = np.cumsum(w, axis=1)
+    cum[:, -1] = 1.0
+    idx = np.empty((b, m), dtype=np.intp)
+    for i in range(b):
+        idx[i] = np.searchsorted(cum[i], positions[i], side="right")
+    np.minimum(idx, n - 1, out=idx)
+    return idx[0] if np.ndim(weights) == 1 else idx
 
 
 def anneal(
@@ -131,14 +141,18 @@ def anneal_batch(
             np.clip(x, lo, hi, out=x)
             limit(x)
         ll = np.asarray(score(x), dtype=np.float64).reshape(b, m)
-        for i in range(b):
-            w = normalised_weights(survival_beta(ll[i], survival) * ll[i])
-            if layer == layers - 1:
-                # the estimate: a sharper weighting of the last layer (its best few percent),
-                # which keeps joint limits and skewed tempered weights from biasing a mean
-                est[i] = normalised_weights(survival_beta(ll[i], estimate_survival) * ll[i]) @ x[i]
-                if cons[i] is not None:  # a mean of admissible particles may sit off a coupled limit
-                    est[i] = cons[i](est[i][None].copy())[0]
-            best[i] = float(ll[i].max())
-            x[i] = x[i][systematic_resample(rng, w)]
+        if layer == layers - 1:
+            # the estimate: a sharper weighting of the last layer (its best few percent),
+            # which keeps joint limits and skewed tempered weights from biasing a mean
+            betas = survival_beta(np.concatenate([ll, ll]), [survival] * b + [estimate_survival] * b)
+            w_est = normalised_weights(betas[b:, None] * ll)
+            est = np.einsum("bm,bmd->bd", w_est, x)
+            for i, c in enumerate(cons):
+                if c is not None:  # a mean of admissible particles may sit off a coupled limit
+                    est[i] = c(est[i][None].copy())[0]
+        else:
+            betas = survival_beta(ll, survival)
+        w = normalised_weights(betas[:b, None] * ll)
+        best = ll.max(axis=1)
+        x = x[np.arange(b)[:, None], systematic_resample(rng, w)]
     return x, est, best

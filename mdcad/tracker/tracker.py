@@ -35,7 +35,6 @@ from mdcad.model.kinematics import (
     constrain_arms,
     forward_kinematics,
     limb_root,
-    limb_transforms,
     limb_world_to_part,
     rest_pose,
     rigid_inverse,
@@ -53,6 +52,11 @@ __all__ = ["Tracker", "make_likelihood", "LIMBS"]
 log = logging.getLogger("mdcad.tracker")
 
 LIMBS = ("rarm", "larm", "rleg", "lleg")
+#: Indices (into the joint centres) of each limb's middle and end joints.
+_LIMB_JOINTS = {"rarm": [JOINT_INDEX["relbow"], JOINT_INDEX["rwrist"]],
+                "larm": [JOINT_INDEX["lelbow"], JOINT_INDEX["lwrist"]],
+                "rleg": [JOINT_INDEX["rknee"], JOINT_INDEX["rankle"]],
+                "lleg": [JOINT_INDEX["lknee"], JOINT_INDEX["lankle"]]}  # fmt: skip
 #: Limbs annealed side by side when tracking (their points rarely meet): the arms, then the legs.
 LIMB_BATCHES = (("rarm", "larm"), ("rleg", "lleg"))
 #: Ankle joint centre above the floor, as a fraction of height.
@@ -248,14 +252,14 @@ class Tracker:
         near = np.einsum("ij,ij->i", pts - root, pts - root) < (reach + 0.1) ** 2
         return np.nonzero(near & (base > tau))[0]
 
-    def _near_limb(self, name, pts, idx, R_t, root, angles) -> np.ndarray:
+    def _near_limb(self, name, pts, idx, root, joints) -> np.ndarray:
         """The points of ``idx`` within ``limb_margin`` of the limb's previous bones (a
-        frame's motion plus the limb's radius): the limb is scored on these only."""
+        frame's motion plus the limb's radius): the limb is scored on these only.
+        ``joints``: ``(14, 3)`` the joint centres of the pose that holds those bones."""
         margin = self.config.limb_margin
         if margin <= 0 or len(idx) == 0:
             return idx
-        T, end = limb_transforms(name, R_t, root, angles[None], self.dims)
-        joints = [np.asarray(root), T[0, 1, :3, 3], end[0]]
+        joints = [np.asarray(root), *joints[_LIMB_JOINTS[name]]]
         p = pts[idx].astype(np.float64)
         best = np.full(len(p), np.inf)
         for a, b in zip(joints[:-1], joints[1:], strict=True):
@@ -296,7 +300,8 @@ class Tracker:
         the limbs in initialisation, follow one another, each seeing the ones before."""
         cfg = self.config
         R_t, pelvis = torso_frame(x[None, 0:6])
-        W = forward_kinematics(x, self.dims).world_to_part()[0]
+        fk = forward_kinematics(x, self.dims)  # the limbs' previous bones: each batch moves only its own
+        W, joints = fk.world_to_part()[0], fk.joints[0]
         C = self._costs(W=W)
         head = self._head_cost(pts, x)
         for batch in [(name,) for name in LIMBS] if init else LIMB_BATCHES:
@@ -308,7 +313,7 @@ class Tracker:
                 base = np.minimum(C[others].min(axis=0), head)
                 root = limb_root(name, R_t, pelvis, self.dims)[0]
                 wide = self._limb_subset(name, pts, base, root)
-                idx = wide if init else self._near_limb(name, pts, wide, R_t[0], root, x[dof])
+                idx = wide if init else self._near_limb(name, pts, wide, root, joints)
                 if len(idx) < 5 and not init:
                     continue  # limb not seen: keep its previous estimate
                 jobs.append((name, dof, base, root, wide, self._prepare(idx, base[idx])))
