@@ -20,14 +20,19 @@ def normalised_weights(logw: np.ndarray) -> np.ndarray:
     return w / w.sum(axis=-1, keepdims=True)
 
 
-def survival_beta(ll: np.ndarray, survival, iters: int = 11):
+def survival_beta(ll: np.ndarray, survival, tol: float = 1e-3, max_iter: int = 40):
     """Annealing exponent beta such that the effective sample size is ``survival * m``.
 
     Deutscher's survival-rate rule: weights ``w_j = exp(beta * ll_j)``; the fraction
-    ESS/m = (sum w)^2 / (m sum w^2) falls monotonically from 1 at beta = 0, and beta is
-    found by bisection in log space. If all log-likelihoods are equal any beta gives ESS = m
-    and 1.0 is returned. ``ll`` ``(m,)`` gives a float; ``(b, m)`` gives ``(b,)`` betas, one
-    per row, ``survival`` a number or ``(b,)`` targets (the rows are bisected together).
+    ESS/m = (sum w)^2 / (m sum w^2) falls monotonically from 1 at beta = 0. The root of
+    g(t) = ln(ESS / (survival m)) in t = log10(beta * spread) is found by Newton's method
+    (dg/dbeta = 2 (sum d w / sum w - sum d w^2 / sum w^2), d = ll - max ll), safeguarded by
+    bisection of the bracket [-6, 4], from the beta that a Gaussian spread of ``ll`` would
+    need (ESS/m = exp(-beta^2 var)), until ESS is within ``tol`` (relative) of the target:
+    2-6 evaluations of the weights where bisection took 11 for a few per cent. If all
+    log-likelihoods are equal any beta gives ESS = m and 1.0 is returned. ``ll`` ``(m,)``
+    gives a float; ``(b, m)`` gives ``(b,)`` betas, one per row, ``survival`` a number or
+    ``(b,)`` targets (the rows are solved together).
     """
     ll = np.asarray(ll, dtype=np.float64)
     rows = np.atleast_2d(ll)
@@ -39,14 +44,26 @@ def survival_beta(ll: np.ndarray, survival, iters: int = 11):
     scale = 1.0 / np.where(flat, 1.0, spread)
     with np.errstate(invalid="ignore"):
         d = np.where(flat[:, None], 0.0, rows - top)  # <= 0: the weights exp(beta d) are at most 1
-    lo, hi = np.full(b, -6.0), np.full(b, 4.0)  # log10 of beta * spread: targets in (0, 1) land well inside
-    for _ in range(iters):
-        mid = 0.5 * (lo + hi)
-        w = np.exp((10.0**mid * scale)[:, None] * d)
-        total = w.sum(axis=1)
-        up = total * total / (m * np.einsum("ij,ij->i", w, w)) > target
-        lo, hi = np.where(up, mid, lo), np.where(up, hi, mid)
-    beta = np.where(flat, 1.0, 10.0 ** (0.5 * (lo + hi)) * scale)
+    lo, hi = np.full(b, -6.0), np.full(b, 4.0)  # the bracket of t: targets in (0, 1) land well inside
+    sd = np.sqrt(np.maximum(np.einsum("ij,ij->i", d, d) / m - (d.sum(axis=1) / m) ** 2, 0.0))
+    with np.errstate(divide="ignore"):
+        t = np.clip(np.log10(np.sqrt(-np.log(target)) / (sd * scale)), -5.9, 3.9)
+    goal = np.log(target) + np.log(m)
+    for _ in range(max_iter):
+        beta = 10.0**t * scale
+        w = np.exp(beta[:, None] * d)
+        w2 = w * w
+        s1, s2 = w.sum(axis=1), w2.sum(axis=1)  # s1 >= 1: the best particle has weight 1
+        g = 2.0 * np.log(s1) - np.log(s2) - goal  # falls as t grows
+        if np.all((np.abs(g) < tol) | flat):
+            break
+        lo, hi = np.where(g > 0, t, lo), np.where(g > 0, hi, t)
+        dw, dw2 = np.einsum("ij,ij->i", d, w), np.einsum("ij,ij->i", d, w2)
+        slope = 2.0 * np.log(10.0) * beta * (dw / s1 - dw2 / s2)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            newton = t - g / slope
+        t = np.where((newton >= lo) & (newton <= hi), newton, 0.5 * (lo + hi))
+    beta = np.where(flat, 1.0, 10.0**t * scale)
     return float(beta[0]) if ll.ndim == 1 else beta
 
 
