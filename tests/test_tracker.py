@@ -10,7 +10,14 @@ from synth import opposed_cameras, synthetic_cloud
 
 from mdcad.fusion.cloud import PointCloud
 from mdcad.model import BodyDimensions, forward_kinematics, rest_pose
-from mdcad.tracker.apf import anneal, anneal_batch, normalised_weights, survival_beta, systematic_resample
+from mdcad.tracker.apf import (
+    NormalPool,
+    anneal,
+    anneal_batch,
+    normalised_weights,
+    survival_beta,
+    systematic_resample,
+)
 from mdcad.tracker.config import TrackerConfig
 from mdcad.tracker.tracker import Tracker
 
@@ -73,6 +80,23 @@ def test_survival_rule_and_resampling_on_rows_agree_with_one_row_at_a_time():
     assert rows.shape == (3, 500)
     for i in range(3):
         np.testing.assert_array_equal(rows[i], systematic_resample(b, w[i]))
+
+
+def test_normal_pool_hands_out_its_generators_numbers_in_order_whenever_it_fills():
+    """The numbers depend on the seed and the sizes taken, not on when fill() ran (the
+    tracker fills after each pose, the sizes follow the frames)."""
+    sizes = [(2, 5, 4), (7,), (30, 6), (1, 1)]
+    want = np.random.default_rng(11).standard_normal(sum(int(np.prod(s)) for s in sizes))
+    for fill_after in ((), (0,), (0, 1, 2), (1, 3)):
+        pool = NormalPool(np.random.default_rng(11), capacity=16)  # smaller than some takes
+        got = []
+        for i, shape in enumerate(sizes):
+            a = pool.take(shape)
+            assert a.shape == shape and not a.flags.writeable
+            got.append(a.ravel().copy())
+            if i in fill_after:
+                pool.fill()
+        np.testing.assert_array_equal(np.concatenate(got), want)
 
 
 def test_systematic_resampling_follows_the_weights():

@@ -11,7 +11,44 @@ from collections.abc import Callable
 
 import numpy as np
 
-__all__ = ["survival_beta", "normalised_weights", "systematic_resample", "anneal", "anneal_batch"]
+__all__ = ["survival_beta", "normalised_weights", "systematic_resample", "anneal", "anneal_batch",
+           "NormalPool"]  # fmt: skip
+
+
+class NormalPool:
+    """Standard normal numbers drawn ahead from a generator of their own.
+
+    :meth:`take` hands out the next numbers in order (drawing more at once when too few are
+    left); :meth:`fill` draws ahead up to ``capacity`` numbers, at a moment when nothing waits
+    (the tracker calls it after a pose is out, so a frame's diffusion noise is not drawn on
+    the pose's path). The numbers handed out depend only on the generator's seed and on the
+    sizes taken, never on when :meth:`fill` ran (a generator's draws concatenate, tested).
+    """
+
+    def __init__(self, rng: np.random.Generator, capacity: int = 200_000):
+        self.rng = rng
+        self.capacity = int(capacity)
+        self._buf = np.empty(0)
+        self._at = 0
+
+    def fill(self) -> None:
+        """Draw ahead up to ``capacity`` numbers."""
+        left = self._buf[self._at:]
+        if len(left) < self.capacity:
+            self._buf = np.concatenate([left, self.rng.standard_normal(self.capacity - len(left))])
+            self._at = 0
+
+    def take(self, shape) -> np.ndarray:
+        """The next ``prod(shape)`` numbers as an array of ``shape`` (read-only)."""
+        n = int(np.prod(shape))
+        if len(self._buf) - self._at < n:
+            left = self._buf[self._at:]
+            self._buf = np.concatenate([left, self.rng.standard_normal(max(n, self.capacity) - len(left))])
+            self._at = 0
+        out = self._buf[self._at:self._at + n].reshape(shape)
+        self._at += n
+        out.flags.writeable = False
+        return out
 
 
 def normalised_weights(logw: np.ndarray) -> np.ndarray:
@@ -97,6 +134,7 @@ def anneal(
     first_noise: bool = True,
     estimate_survival: float = 0.05,
     constrain: Callable[[np.ndarray], np.ndarray] | None = None,
+    normal: Callable[[tuple], np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """Run ``layers`` annealing layers on ``(m, d)`` partition particles.
 
@@ -106,12 +144,13 @@ def anneal(
     in place onto coupled limits). Returns the resampled particles ``(m, d)``, the
     estimate ``(d,)`` (the last layer's particles weighted with the annealing exponent
     that keeps ``estimate_survival`` of them effective) and the estimate's best
-    log-likelihood among the particles.
+    log-likelihood among the particles. ``normal``: ``shape -> array`` of standard normal
+    numbers for the diffusion (e.g. :meth:`NormalPool.take`; default ``rng.standard_normal``).
     """
     sig, lo, hi = (np.asarray(v, dtype=np.float64)[None] for v in (sigmas, lower, upper))
     P, est, best = anneal_batch(rng, np.asarray(particles)[None], sig, layers, decay, survival,
                                 lambda p: np.asarray(score(p[0]))[None], lo, hi, first_noise,
-                                estimate_survival, [constrain])  # fmt: skip
+                                estimate_survival, [constrain], normal)  # fmt: skip
     return P[0], est[0], float(best[0])
 
 
@@ -128,6 +167,7 @@ def anneal_batch(
     first_noise: bool = True,
     estimate_survival: float = 0.05,
     constrain: list | None = None,
+    normal: Callable[[tuple], np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`anneal` of ``b`` partitions side by side, each with its own particles, noise,
     limits and annealing exponents: ``particles`` ``(b, m, d)``; ``sigmas``, ``lower``,
@@ -140,6 +180,7 @@ def anneal_batch(
     sig = np.broadcast_to(np.asarray(sigmas, dtype=np.float64), (b, d))[:, None, :]
     lo = np.broadcast_to(np.asarray(lower, dtype=np.float64), (b, d))[:, None, :]
     hi = np.broadcast_to(np.asarray(upper, dtype=np.float64), (b, d))[:, None, :]
+    normal = rng.standard_normal if normal is None else normal
     cons = list(constrain) if constrain is not None else [None] * b
     if len(cons) != b:
         raise ValueError(f"constrain must list {b} callables or None, got {len(cons)}")
@@ -154,7 +195,7 @@ def anneal_batch(
     best = np.full(b, -np.inf)
     for layer in range(layers):
         if layer > 0 or first_noise:
-            x += rng.standard_normal((b, m, d)) * (sig * decay**layer)
+            x += normal((b, m, d)) * (sig * decay**layer)
             np.clip(x, lo, hi, out=x)
             limit(x)
         ll = np.asarray(score(x), dtype=np.float64).reshape(b, m)

@@ -42,7 +42,7 @@ from mdcad.model.kinematics import (
 )
 from mdcad.model.shape import HEAD, ShapeModel
 from mdcad.model.subject import BodyDimensions
-from mdcad.tracker.apf import anneal, anneal_batch
+from mdcad.tracker.apf import NormalPool, anneal, anneal_batch
 from mdcad.tracker.body import HeightEstimator, dimensions_from_height, estimate_height
 from mdcad.tracker.config import TrackerConfig
 from mdcad.tracker.pose import PoseEstimate
@@ -141,6 +141,8 @@ class Tracker:
         self.config = config or TrackerConfig()
         self.cameras = list(cameras or [])
         self.rng = np.random.default_rng(self.config.seed)
+        # the annealing layers' diffusion noise, drawn ahead by finish() (after the pose is out)
+        self._normal = NormalPool(np.random.default_rng((self.config.seed, 1)))
         self.subject_given = subject is not None
         self.dims: BodyDimensions | None = subject
         self.shape: ShapeModel | None = ShapeModel.from_dimensions(subject) if subject else None
@@ -286,8 +288,8 @@ class Tracker:
             return self._timed(self.lik.evaluate_torso, ctx, p, rel, _TORSO_SCORED)
 
         P, est, _ = anneal(self.rng, self.particles["torso"], self._sig["torso"] * self._dt_scale, layers,
-                           cfg.layer_decay,
-                           cfg.survival, score, LOWER[0:6], UPPER[0:6])  # fmt: skip
+                           cfg.layer_decay, cfg.survival, score, LOWER[0:6], UPPER[0:6],
+                           normal=self._normal.take)  # fmt: skip
         self.particles["torso"] = P
         x[0:6] = est
         self.x = x
@@ -332,7 +334,7 @@ class Tracker:
                     np.stack([self._sig[n] * self._dt_scale for n in names]), layers, cfg.layer_decay,
                     cfg.survival, self._limbs_score(jobs, R_t[0]), np.stack([LOWER[j[1]] for j in jobs]),
                     np.stack([UPPER[j[1]] for j in jobs]), first_noise=first_noise,
-                    constrain=[_CONSTRAIN.get(n) for n in names])  # fmt: skip
+                    constrain=[_CONSTRAIN.get(n) for n in names], normal=self._normal.take)  # fmt: skip
             for (name, dof, _, root, _, _), est in zip(jobs, ests, strict=True):
                 x[dof] = est
                 W[list(PARTITION_PARTS[name])] = limb_world_to_part(name, R_t[0], root, est[None],
@@ -411,13 +413,14 @@ class Tracker:
         cfg, m, rng = self.config, self.config.particles, self.rng
         span = hi - lo
         P = rng.uniform(lo, hi, size=(m, 4))
+        normal = self._normal.take
         P, est, _ = anneal(rng, P, span / 6, layers, cfg.layer_decay, cfg.survival, lambda p: score(p, k=1),
-                           lo, hi, first_noise=False, constrain=constrain)  # fmt: skip
+                           lo, hi, first_noise=False, constrain=constrain, normal=normal)  # fmt: skip
         P[:, 3] = rng.uniform(lo[3], hi[3], size=m)
         P[:, 2] = rng.uniform(lo[2], hi[2], size=m)
         sig = np.array([0.1, 0.1, span[2] / 6, span[3] / 6])
         P, est, _ = anneal(rng, P, sig, layers, cfg.layer_decay, cfg.survival, score, lo, hi,
-                           first_noise=False, constrain=constrain)
+                           first_noise=False, constrain=constrain, normal=normal)
         return P, est
 
     def _rest_unseen_limbs(self, min_points: int = 15) -> None:
@@ -476,7 +479,8 @@ class Tracker:
             mid = np.array([*centre, yaw, 0.0, 0.0])
             P = rng.uniform(mid - half, mid + half, size=(m, 6))
             P, est, _ = anneal(rng, P, half / 3, cfg.init_layers, cfg.layer_decay, cfg.survival, torso_alone,
-                               LOWER[0:6], UPPER[0:6], first_noise=False)  # fmt: skip
+                               LOWER[0:6], UPPER[0:6], first_noise=False,
+                               normal=self._normal.take)  # fmt: skip
             self.particles = {"torso": P}
             x = np.zeros(22)
             x[0:6] = est
@@ -587,6 +591,7 @@ class Tracker:
                 self.low = 0 if score >= cfg.lost_score else self.low
             else:
                 self.x, self.particles, self._W, self._rival = saved
+        self._normal.fill()  # the next frame's diffusion noise
         self._count_filter(t_start, lik_before)
 
     def _count_filter(self, t_start: float, lik_before: float) -> None:
