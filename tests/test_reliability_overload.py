@@ -24,20 +24,26 @@ DELAY_S = 0.3
 
 
 class SlowTracker:
-    """The real tracker behind a sleep; records, for every cloud it is given, its seq, the newest
-    group seq the grouper had made by then, and the cloud's age (s since its first frame arrived)."""
+    """The real tracker behind a sleep before each pose; records, for every cloud it is given, its
+    seq, the newest group seq the grouper had made by then, and the cloud's age (s since its first
+    frame arrived)."""
 
     def __init__(self, inner, grouper, delay: float):
         self.inner, self.grouper, self.delay = inner, grouper, delay
         self.taken: list[tuple[int, int, float, float]] = []
 
-    def step(self, cloud):
+    def estimate(self, cloud):  # the daemon's call for a pose (then finish(), forwarded)
         t0 = time.monotonic()
         newest = self.grouper.summary()["groups"] - 1
         age = t0 - cloud.host_ts
         time.sleep(self.delay)
-        pose = self.inner.step(cloud)
+        pose = self.inner.estimate(cloud)
         self.taken.append((int(cloud.seq), newest, age, time.monotonic() - t0))
+        return pose
+
+    def step(self, cloud):
+        pose = self.estimate(cloud)
+        self.inner.finish()
         return pose
 
     def __getattr__(self, name):
