@@ -509,7 +509,7 @@ class Pipeline:
             self._next_track = max(self._next_track + 1.0 / hz, time.monotonic())
         t0 = time.monotonic()
         # the pose goes out first; the rest of the step (tracker.finish: re-detection, the
-        # heading race, re-initialisation) prepares the next frames and must not delay it
+        # walking-backwards check, re-initialisation) prepares the next frames and must not delay it
         finish = getattr(self.tracker, "finish", None)
         pose = self.tracker.estimate(cloud) if finish is not None else self.tracker.step(cloud)
         if pose.lost and not self._was_lost and self.on_lost is not None:

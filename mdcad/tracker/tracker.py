@@ -553,6 +553,10 @@ class Tracker:
             before = self.x.copy()
             self._predict(dt)
             self._track(pts)
+            if self._rival is not None:
+                # the heading race decides which heading this frame reports (only in the frames
+                # after an initialisation, where one frame's delay would show the wrong heading)
+                self._race(pts, before)
         explained = float(np.mean(self._costs(W=self._W).min(axis=0) < cfg.alpha**2))
         lost = explained < cfg.lost_score
         self.low = self.low + 1 if lost else 0
@@ -563,10 +567,12 @@ class Tracker:
 
     def finish(self) -> None:
         """The rest of the step of the last :meth:`estimate`, which only prepares the next
-        frames: re-detection of lost limbs, the rival heading's race, the walking-backwards
-        check, the velocity of the motion model, and re-initialisation of a lost track. Its
-        findings show from the next pose on (a limb re-found, a heading switched, a track
-        picked up afresh). Does nothing when there is nothing left to do."""
+        frames: re-detection of lost limbs, the walking-backwards check, the velocity of the
+        motion model, and re-initialisation of a lost track. Its findings show from the next
+        pose on (a limb re-found, a track turned or picked up afresh). The heading race after
+        an initialisation stays in :meth:`estimate`: deferred, each initialisation that starts
+        facing the wrong way showed it one frame longer. Does nothing when there is nothing
+        left to do."""
         if self._unfinished is None:
             return
         seq, t, pts, before, dt, explained = self._unfinished
@@ -578,8 +584,6 @@ class Tracker:
             inits = self.initialisations
             if cfg.redetect_points > 0:
                 self._redetect_limbs(pts)
-            if self._rival is not None:
-                self._race(pts, before)
             self._check_walking_backwards(pts, t)
             if self.initialisations == inits:
                 self._update_velocity(before, dt)
@@ -645,6 +649,8 @@ class Tracker:
         mine = (self.x, self.particles, self._W)
         self.x, self.particles, self._W = rival["x"], rival["particles"], rival["W"]
         self._track(pts)
+        if cfg.redetect_points > 0:
+            self._redetect_limbs(pts)  # the rival has no later frame to re-find its limbs in
         rival_cost = float(self._costs(W=self._W).min(axis=0).sum())
         rival["x"], rival["particles"], rival["W"] = self.x, self.particles, self._W
         self.x, self.particles, self._W = mine
