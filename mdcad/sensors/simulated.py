@@ -33,7 +33,8 @@ keeps the pacing and the stamps. Like a real camera's driver, the frames then co
 daemon a copy. A renderer that dies or stops answering is a camera fault (``SourceError``);
 reopening the source starts a new one.
 
-The renderer works **one frame ahead, at a lower priority** (``RENDERER_NICE``): as soon as a
+The renderer works **one frame ahead, at idle priority** (``SCHED_IDLE``; ``RENDERER_NICE``
+where that is refused): as soon as a
 frame is handed over, the next one (whose capture time the rig's clock already knows) is
 requested, and the renderer process draws it in the time the tracker leaves idle. A real
 camera's frames are made by its own hardware; rendering them at the moment they are due
@@ -84,7 +85,8 @@ def shared_rig(cameras: int = 2, motion: str | None = None, seed: int = 0, rate_
 #: Seconds a renderer process may take to start (imports, building the rig) and per frame.
 RENDERER_START_S = 60.0
 RENDERER_FRAME_S = 5.0
-#: Niceness added to a renderer process: it renders ahead in the time the tracker leaves idle.
+#: Niceness added to a renderer process where SCHED_IDLE is refused: it renders ahead in the
+#: time the tracker leaves idle.
 RENDERER_NICE = 10
 
 

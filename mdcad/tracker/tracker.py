@@ -246,6 +246,15 @@ class Tracker:
             return idx
         return np.sort(self.rng.choice(idx, k, replace=False))
 
+    def _limb_reach(self, name, pts, C, head, R_t, pelvis):
+        """``(base, root, wide)`` of a limb at the pose whose part costs are ``C`` ``(9, n)``:
+        the points' costs under every other part and the head ball, the limb's root joint,
+        and the indices of the points within its reach that those do not explain."""
+        parts = PARTITION_PARTS[name]
+        base = np.minimum(C[[q for q in range(9) if q not in parts]].min(axis=0), head)
+        root = limb_root(name, R_t, pelvis, self.dims)[0]
+        return base, root, self._limb_subset(name, pts, base, root)
+
     def _limb_subset(self, name, pts, base, root) -> np.ndarray:
         d = self.dims
         reach = (d.upper_arm + d.lower_arm + 0.12 * d.scale) if name.endswith("arm") else (
@@ -309,12 +318,8 @@ class Tracker:
         for batch in [(name,) for name in LIMBS] if init else LIMB_BATCHES:
             jobs = []
             for name in batch:
-                parts = PARTITION_PARTS[name]
                 dof = list(PARTITIONS[name])
-                others = [q for q in range(9) if q not in parts]
-                base = np.minimum(C[others].min(axis=0), head)
-                root = limb_root(name, R_t, pelvis, self.dims)[0]
-                wide = self._limb_subset(name, pts, base, root)
+                base, root, wide = self._limb_reach(name, pts, C, head, R_t, pelvis)
                 idx = wide if init else self._near_limb(name, pts, wide, root, joints)
                 if len(idx) < 5 and not init:
                     continue  # limb not seen: keep its previous estimate
@@ -353,11 +358,8 @@ class Tracker:
         C = self._costs(W=W)
         head = self._head_cost(pts, x)
         for name in LIMBS:
-            parts = PARTITION_PARTS[name]
             dof = list(PARTITIONS[name])
-            base = np.minimum(C[[q for q in range(9) if q not in parts]].min(axis=0), head)
-            root = limb_root(name, R_t, pelvis, self.dims)[0]
-            wide = self._limb_subset(name, pts, base, root)
+            base, root, wide = self._limb_reach(name, pts, C, head, R_t, pelvis)
             P, C = self._redetect_limb(name, x, W, C, head, base, wide, self.particles[name], LOWER[dof],
                                        UPPER[dof], R_t[0], root)  # fmt: skip
             self.particles[name] = np.array(P)
