@@ -17,6 +17,7 @@ import dataclasses
 import importlib
 import ipaddress
 import math
+import os
 import types
 import typing
 from dataclasses import dataclass, field
@@ -438,6 +439,27 @@ def _camera(entry: Any, path: str | None, key: str) -> CameraEntry:
     return cam
 
 
+def _check_one_camera_each(cameras: list[CameraEntry], path: str | None) -> None:
+    """Two entries must not read one device or one file: a device opens once, OpenNI2 plays a
+    file to one player only, and the same frames at two rig poses would fuse into nonsense."""
+    seen: dict[tuple, int] = {}
+    for i, cam in enumerate(cameras):
+        keys = []
+        if cam.path:  # a recording directory holds every camera: one entry per camera of it
+            which = str(cam.options.get("camera", cam.name)) if cam.source == "recording" else ""
+            keys.append(("path", cam.source, os.path.realpath(cam.path), which))
+        for k in ("uri", "serial"):
+            if getattr(cam, k):
+                keys.append((k, cam.source, getattr(cam, k)))
+        for key in keys:
+            if key in seen:
+                j = seen[key]
+                raise ConfigError(path, f"cameras[{i}].{key[0]}",
+                                  f"camera {cam.name!r} reads the same {key[0]} as camera "
+                                  f"{cameras[j].name!r} ({key[2]}): each camera needs its own")  # fmt: skip
+            seen[key] = i
+
+
 def parse_config(doc: Any, path: str | None = None) -> Config:
     """Validate a parsed YAML document (a mapping, or ``None`` for an empty file) into a Config."""
     if doc is None:
@@ -497,6 +519,7 @@ def parse_config(doc: Any, path: str | None = None) -> Config:
             if not p.exists():
                 raise ConfigError(path, f"cameras[{i}].path", f"not found: {p}")
             cam.path = str(p)
+    _check_one_camera_each(cfg.cameras, path)
     motion = cfg.simulation.motion
     if motion and not motion.lower().endswith(".bvh"):
         try:

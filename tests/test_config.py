@@ -128,6 +128,40 @@ def test_cameras_must_be_in_the_rig(tmp_path):
         C.load_config(f)
 
 
+def test_two_cameras_may_not_read_one_device_or_file(tmp_path):
+    from mdcad.geometry import Camera
+    from mdcad.recording import save_rig
+
+    save_rig(tmp_path / "rig.yaml", [Camera(n, 640, 480, 575.8, 575.8, 319.5, 239.5, 0.001, np.eye(4))
+                                     for n in ("left", "right")])  # fmt: skip
+    (tmp_path / "left.oni").write_bytes(b"")
+    (tmp_path / "rec").mkdir()
+    (tmp_path / "alias.oni").symlink_to(tmp_path / "left.oni")
+    f = tmp_path / "mdcad.yaml"
+    bad = {
+        "cameras[1].path": "[{name: left, source: oni, path: left.oni}, "
+                           "{name: right, source: oni, path: alias.oni}]",
+        "cameras[1].uri": "[{name: left, source: openni2, uri: 'freenect://0'}, "
+                          "{name: right, source: openni2, uri: 'freenect://0'}]",
+        "cameras[1].serial": "[{name: left, source: openni2, serial: A1}, "
+                             "{name: right, source: openni2, serial: A1}]",
+    }  # fmt: skip
+    for key, cams in bad.items():
+        f.write_text(f"rig: rig.yaml\ncameras: {cams}\n")
+        with pytest.raises(ConfigError) as ei:
+            C.load_config(f)
+        problem = ei.value.problem
+        assert ei.value.key == key and "'right'" in problem and "'left'" in problem, ei.value
+    # one recording directory holds every camera: one entry per camera of it is right
+    f.write_text("rig: rig.yaml\ncameras: [{name: left, source: recording, path: rec}, "
+                 "{name: right, source: recording, path: rec}]\n")  # fmt: skip
+    assert [c.name for c in C.load_config(f).cameras] == ["left", "right"]
+    f.write_text("rig: rig.yaml\ncameras: [{name: left, source: recording, path: rec}, "
+                 "{name: right, source: recording, path: rec, options: {camera: left}}]\n")  # fmt: skip
+    with pytest.raises(ConfigError, match=r"cameras\[1\].path"):
+        C.load_config(f)
+
+
 def test_missing_file_and_empty_file(tmp_path):
     with pytest.raises(ConfigError, match="file not found"):
         C.load_config(tmp_path / "absent.yaml")

@@ -273,3 +273,44 @@ s.close()
     assert len(got) == 10 and out["loops"] >= 2 and out["rejected"] == 0
     assert all(b[0] > a[0] for a, b in zip(got, got[1:], strict=False))  # host time keeps increasing
     assert [round(g[2], 3) for g in got[:5]] == [1.0, 1.001, 1.002, 1.003, 1.0]  # the file starts over
+
+
+def test_one_file_played_twice_is_refused_and_a_copy_plays(tmp_path):
+    # OpenNI2 keys a file's player by its name: two players of one name both get no frame at
+    # all. The second camera on the same file is refused at once, naming the file; the name is
+    # free again when the first closes, and a copy of the file plays beside it.
+    p, q = tmp_path / "one.oni", tmp_path / "copy.oni"
+    for path in (p, q):
+        with OniWriter(path, 8, 6) as w:
+            for k in range(4):
+                w.add_frame(np.full((6, 8), 1000 + k, np.uint16), 33333 * k)
+    out = run_openni(
+        f"""
+from mdcad.errors import SourceError
+from mdcad.sensors.base import create
+a = create("oni", "a", path={str(p)!r}, loop=True, lib_dir=DRIVERS)
+b = create("oni", "b", path={str(p)!r}, loop=True, lib_dir=DRIVERS)
+c = create("oni", "c", path={str(q)!r}, loop=True, lib_dir=DRIVERS)
+a.open()
+try:
+    b.open()
+    refused = ""
+except SourceError as exc:
+    refused = str(exc)
+c.open()
+def frames(s, n=3):
+    got, t0 = 0, time.monotonic()
+    while got < n and time.monotonic() - t0 < 4:
+        got += s.read(0.5) is not None
+    return got
+both = [frames(a), frames(c)]
+a.close()
+b.open()  # the name is free again
+after = frames(b)
+b.close(); c.close()
+emit({{"refused": refused, "both": both, "after": after}})
+""",
+        tmp_path,
+    )
+    assert "one.oni" in out["refused"] and "already played" in out["refused"], out
+    assert out["both"] == [3, 3] and out["after"] == 3, out

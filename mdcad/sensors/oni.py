@@ -19,6 +19,7 @@ file, reports its frames and delivers none) give a clear error at once instead o
 from __future__ import annotations
 
 import logging
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -39,6 +40,11 @@ log = logging.getLogger("mdcad.sensors.oni")
 #: the drivers a process that only plays files needs (used when it initialises OpenNI2 first)
 ONI_DRIVERS = ("OniFile",)
 
+#: the files open in OpenNI2 in this process, by the name they were opened with: OpenNI2 keys
+#: a file's player by that name, and two players of one name both receive no frame at all
+_PLAYING: set[str] = set()
+_PLAYING_LOCK = threading.Lock()
+
 
 class OniPlayback:
     """One ONI file opened in OpenNI2: device, started depth stream, playback settings.
@@ -53,7 +59,20 @@ class OniPlayback:
         self.file = OniFile(self.path)  # raises RecordingError on bad magic / truncation
         self.node = self.file.check_playable()  # raises "no frames: missing xnCropping ..."
         self.n_frames = len(self.node.frames)
-        self._api = manager.acquire(lib_dir, drivers)
+        self._uri = str(self.path)
+        with _PLAYING_LOCK:
+            if self._uri in _PLAYING:
+                raise RecordingError(self._uri, "already played in this process (by another camera): "
+                                     "OpenNI2 would deliver its frames to neither; give each camera "
+                                     "its own file")  # fmt: skip
+            _PLAYING.add(self._uri)
+        self._named = True
+        self._api = None
+        try:
+            self._api = manager.acquire(lib_dir, drivers)
+        except BaseException:
+            self._release_name()
+            raise
         manager.register_holder(self)  # closed in the safe order if the process exits first
         self._dev = self._stream = None
         self._opened_at = time.monotonic()
@@ -71,7 +90,7 @@ class OniPlayback:
 
     def _open(self, speed: float) -> None:
         """Open the file in OpenNI2 and start its depth stream (under ``manager.call_lock``)."""
-        self._dev = self._api.Device.open_file(str(self.path).encode())
+        self._dev = self._api.Device.open_file(self._uri.encode())
         self._opened_at = time.monotonic()
         self._dev.playback.set_repeat_enabled(False)
         self._dev.playback.set_speed(float(speed))
@@ -105,8 +124,15 @@ class OniPlayback:
         finally:
             frame.close()
 
+    def _release_name(self) -> None:
+        with _PLAYING_LOCK:
+            if self._named:
+                _PLAYING.discard(self._uri)
+                self._named = False
+
     def close(self) -> None:
         if self._api is None:
+            self._release_name()
             return
         stream, dev = self._stream, self._dev
         self._stream = self._dev = None
@@ -114,6 +140,7 @@ class OniPlayback:
         self._api = None
         manager.unregister_holder(self)
         manager.release()
+        self._release_name()
 
 
 class LockstepPlayer:
