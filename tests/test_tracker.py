@@ -1,7 +1,7 @@
 """Tracker mechanics on clouds of the tracker's own model (tests/synth.py).
 
 Accuracy against a different body surface is measured on simulated recordings
-(tests/test_accuracy.py and docs/accuracy.md).
+(tools/accuracy.py, docs/accuracy.md; the daemon end-to-end test checks a tracked walk).
 """
 
 import numpy as np
@@ -230,6 +230,43 @@ def test_torso_subset_leaves_out_points_the_fixed_parts_explain():
     assert len(sub) == 50 and sub.min() >= 100 and np.all(np.diff(sub) > 0)
     assert np.array_equal(tr._torso_subset(np.r_[np.full(100, 0.01), np.full(40, 1.0)]), np.arange(100, 140))
     assert np.array_equal(tr._torso_subset(np.full(20, 0.01)), np.arange(20))
+
+
+def test_legs_are_not_scored_on_the_feet():
+    """Points lower than FOOT_TOP (a fraction of height) above the floor are the feet's,
+    which the model lacks: they are left out of a leg's points (a shank folded over them
+    would explain them), not out of an arm's; everything else within reach stays."""
+    from mdcad.tracker.tracker import FOOT_TOP
+
+    tr = Tracker(cfg(), CAMS, subject=DIMS)
+    root = np.array([0.0, 0.1, STAND_Z])
+    z = np.linspace(0.0, STAND_Z, 200)
+    pts = np.stack([np.zeros_like(z), np.full_like(z, 0.1), z], axis=1).astype(np.float32)
+    base = np.ones(len(pts))
+    leg = tr._limb_subset("rleg", pts, base, root)
+    assert np.array_equal(leg, np.nonzero(z > FOOT_TOP * DIMS.height)[0]) and 10 < leg[0] < 30
+    arm_root = np.array([0.0, 0.1, 0.3])  # an arm reaching down to the floor keeps them
+    assert np.array_equal(tr._limb_subset("rarm", pts, base, arm_root)[:3], [0, 1, 2])
+
+
+def test_an_initialisation_searches_each_leg_on_its_own_half_of_the_body():
+    """A leg's initial search sees only the points on its side of the torso's mid-plane
+    (and MIDLINE_M across it), in the torso's frame (here turned by 2 rad): the first leg
+    searched cannot settle on the other leg's points and leave it the first's."""
+    from mdcad.model.kinematics import torso_frame
+    from mdcad.tracker.tracker import MIDLINE_M
+
+    tr = Tracker(cfg(), CAMS, subject=DIMS)
+    x = rest_pose((0.3, -0.2, STAND_Z), yaw=2.0)
+    R_t, pelvis = torso_frame(x[None, 0:6])
+    lateral = np.arange(-30, 30) * 0.01 + 0.005  # along the subject's left, off the boundaries
+    pts = (pelvis[0] + lateral[:, None] * R_t[0][:, 1] + [0.0, 0.0, -0.5]).astype(np.float32)
+    idx = np.arange(len(pts))
+    right = tr._own_side("rleg", pts, idx, R_t[0], pelvis[0])
+    left = tr._own_side("lleg", pts, idx, R_t[0], pelvis[0])
+    assert np.array_equal(right, np.nonzero(lateral < MIDLINE_M)[0])
+    assert np.array_equal(left, np.nonzero(lateral > -MIDLINE_M)[0])
+    assert len(np.intersect1d(left, right)) == 6  # the band across the mid-plane: both
 
 
 def test_feet_tell_the_heading_of_someone_standing():

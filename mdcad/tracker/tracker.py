@@ -59,8 +59,14 @@ _LIMB_JOINTS = {"rarm": [JOINT_INDEX["relbow"], JOINT_INDEX["rwrist"]],
                 "lleg": [JOINT_INDEX["lknee"], JOINT_INDEX["lankle"]]}  # fmt: skip
 #: Limbs annealed side by side when tracking (their points rarely meet): the arms, then the legs.
 LIMB_BATCHES = (("rarm", "larm"), ("rleg", "lleg"))
+#: An initialisation searches each leg on the points of its own half of the body, and this
+#: far (m) across the mid-plane.
+MIDLINE_M = 0.03
 #: Ankle joint centre above the floor, as a fraction of height.
 ANKLE_HEIGHT = 0.039
+#: Points lower than this above the floor (a fraction of height; 0.10 m at 1.8 m) are the
+#: feet's (shoes reach some 0.08-0.09 m at the instep): the legs are not scored on them.
+FOOT_TOP = 0.055
 #: Fewer points than this and the frame is not scored at all (lost).
 MIN_POINTS = 30
 #: Head ball: centre above the neck and radius, as fractions of height.
@@ -261,7 +267,21 @@ class Tracker:
             d.upper_leg + d.lower_leg + 0.10 * d.scale)  # fmt: skip
         tau = (0.25 * self.config.alpha) ** 2
         near = np.einsum("ij,ij->i", pts - root, pts - root) < (reach + 0.1) ** 2
+        if name.endswith("leg"):
+            # the feet, which the 9-part model lacks: a shank folded sideways or back over
+            # them explains their points and beats the straight leg that stands on them
+            near &= pts[:, 2] > FOOT_TOP * d.height
         return np.nonzero(near & (base > tau))[0]
+
+    def _own_side(self, name, pts, idx, R_t, pelvis) -> np.ndarray:
+        """The points of ``idx`` on the leg's own side of the body's mid-plane (up to
+        ``MIDLINE_M`` across it), where an initialisation searches the leg: from its whole
+        reach, the first leg searched could settle on the other leg's points (it fits them
+        as well), the second then takes the first's, and the crossed pair holds: no single
+        leg can leave the other's points while the other keeps its own."""
+        side = 1.0 if name[0] == "l" else -1.0  # the torso's y axis points to the subject's left
+        lateral = (pts[idx] - pelvis) @ R_t[:, 1]
+        return idx[side * lateral > -MIDLINE_M]
 
     def _near_limb(self, name, pts, idx, root, joints) -> np.ndarray:
         """The points of ``idx`` within ``limb_margin`` of the limb's previous bones (a
@@ -320,7 +340,10 @@ class Tracker:
             for name in batch:
                 dof = list(PARTITIONS[name])
                 base, root, wide = self._limb_reach(name, pts, C, head, R_t, pelvis)
-                idx = wide if init else self._near_limb(name, pts, wide, root, joints)
+                if init:
+                    idx = self._own_side(name, pts, wide, R_t[0], pelvis[0]) if name.endswith("leg") else wide
+                else:
+                    idx = self._near_limb(name, pts, wide, root, joints)
                 if len(idx) < 5 and not init:
                     continue  # limb not seen: keep its previous estimate
                 jobs.append((name, dof, base, root, wide, self._prepare(idx, base[idx])))
