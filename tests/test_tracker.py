@@ -274,6 +274,7 @@ def test_feet_tell_the_heading_of_someone_standing():
     them: positive facing the right way, negative turned round, None without feet points;
     and they decide a heading race that the fit alone leaves open."""
     from mdcad.model.kinematics import JOINT_INDEX
+    from mdcad.tracker.tracker import FEET_FRAMES
 
     tr = Tracker(cfg(), CAMS, subject=DIMS)
     x = rest_pose(position=(0.2, -0.1, STAND_Z), yaw=0.6)
@@ -295,7 +296,7 @@ def test_feet_tell_the_heading_of_someone_standing():
     rival = {"x": turned, "cost": [100.0, 99.0], "start": x[:2].copy(), "feet": [10 * ahead, -10 * ahead, 10]}
     tr.x = x
     assert not tr._rival_leads(rival)  # it fits 1 % better, but its feet point backwards
-    rival["feet"][2] = 5  # too few standing frames yet: the fit decides
+    rival["feet"][2] = FEET_FRAMES - 1  # too few standing frames yet: the fit decides
     assert tr._rival_leads(rival)
 
 

@@ -87,7 +87,7 @@ WALK_COST_MARGIN = 0.10
 #: (the low points around the ankles) lie this much further forwards on average (m), once
 #: FEET_FRAMES frames have shown both.
 FEET_MARGIN = 0.03
-FEET_FRAMES = 10
+FEET_FRAMES = 3
 #: A frame shows the feet of someone standing when the pelvis moved less than this (m) since
 #: the last frame and both knees are bent less than this (rad).
 STILL_STEP_M = 0.02
