@@ -296,8 +296,39 @@ def test_feet_tell_the_heading_of_someone_standing():
     rival = {"x": turned, "cost": [100.0, 99.0], "start": x[:2].copy(), "feet": [10 * ahead, -10 * ahead, 10]}
     tr.x = x
     assert not tr._rival_leads(rival)  # it fits 1 % better, but its feet point backwards
-    rival["feet"][2] = FEET_FRAMES - 1  # too few standing frames yet: the fit decides
-    assert tr._rival_leads(rival)
+    rival["feet"] = [(FEET_FRAMES - 1) * v for v in (ahead, -ahead)] + [FEET_FRAMES - 1]
+    assert not tr._rival_leads(rival)  # too few frames to switch, enough to keep the main
+    rival["feet"] = [(FEET_FRAMES - 1) * v for v in (-ahead, ahead)] + [FEET_FRAMES - 1]
+    assert tr._rival_leads(rival)  # the rival's feet point forwards, but too few frames: the fit decides
+    rival["cost"] = [100.0, 120.0]
+    assert not tr._rival_leads(rival)
+
+
+def test_an_initialisation_of_someone_standing_faces_the_way_the_feet_point():
+    """Of two hypotheses turned round from each other that fit within 10 %, the one whose
+    feet lie forwards is put first, when both stand with straight knees."""
+    from mdcad.model.kinematics import JOINT_INDEX
+
+    tr = Tracker(cfg(), CAMS, subject=DIMS)
+    x = rest_pose(position=(0.2, -0.1, STAND_Z), yaw=0.6)
+    joints = forward_kinematics(x, DIMS).joints[0]
+    fwd = np.array([np.cos(0.6), np.sin(0.6), 0.0])
+    rng = np.random.default_rng(4)
+    pts = np.concatenate([joints[JOINT_INDEX[a]] + rng.uniform(-0.05, 0.15, (40, 1)) * fwd
+                          + [0.0, 0.0, -0.03] for a in ("rankle", "lankle")]).astype(np.float32)  # fmt: skip
+    turned = x.copy()
+    turned[3] += np.pi
+
+    def first(cost_turned, cost_right, knee=0.0):
+        right = x.copy()
+        right[[17, 21]] = knee
+        hyps = [(-cost_turned, turned, {}), (-cost_right, right, {})]
+        tr._feet_first(pts, hyps)
+        return "right" if hyps[0][1] is right else "turned"
+
+    assert first(100.0, 105.0) == "right"  # fits 5 % worse, its feet point forwards
+    assert first(100.0, 115.0) == "turned"  # 15 % worse: the fit decides
+    assert first(100.0, 105.0, knee=0.6) == "turned"  # knees bent (a stride): no feet test
 
 
 def test_walking_backwards_check_leaves_side_steps_alone():

@@ -518,6 +518,7 @@ class Tracker:
             total = -float(cost.sum())
             hyps.append((total, self.x.copy(), {k: v.copy() for k, v in self.particles.items()}))
         hyps.sort(key=lambda h: -h[0])
+        self._feet_first(pts, hyps)
         _, self.x, self.particles = hyps[0]
         self._W = forward_kinematics(self.x, self.dims).world_to_part()[0]
         # the best fit facing the other way, if it is close: both are tracked for a while
@@ -779,12 +780,33 @@ class Tracker:
             if walked is not None:
                 return walked
         feet = rival.get("feet")
-        if feet is not None and feet[2] >= FEET_FRAMES:
+        if feet is not None and feet[2] >= 1:
             ahead = (feet[1] - feet[0]) / feet[2]  # the rival's feet lie this much further forwards
-            stood = by_evidence(ahead > FEET_MARGIN, -ahead > FEET_MARGIN)
-            if stood is not None:
-                return stood
+            if feet[2] >= FEET_FRAMES:
+                stood = by_evidence(ahead > FEET_MARGIN, -ahead > FEET_MARGIN)
+                if stood is not None:
+                    return stood
+            elif by_evidence(False, -ahead > FEET_MARGIN) is False:
+                return False  # fewer frames than a switch needs, but enough to keep the main
         return rival_cost < main_cost
+
+    def _feet_first(self, pts: np.ndarray, hyps: list) -> None:
+        """Put first, in the initialisation's ``hyps`` (best fit first), the hypothesis turned
+        round from the best whose feet lie ``FEET_MARGIN`` further forwards, if it fits
+        within ``WALK_COST_MARGIN`` and both stand with straight knees (a stride misleads
+        the test): the heading race would switch to it a few frames later, the first pose
+        now faces the right way."""
+        best = hyps[0]
+        for i, other in enumerate(hyps[1:], 1):
+            turn = abs((other[1][3] - best[1][3] + np.pi) % (2 * np.pi) - np.pi)
+            if turn <= np.pi / 2 or -other[0] > (1 + WALK_COST_MARGIN) * -best[0]:
+                continue
+            if max(abs(h[1][k]) for h in (best, other) for k in (17, 21)) >= STRAIGHT_KNEE:
+                return
+            f_best, f_other = self._feet_forward(pts, best[1]), self._feet_forward(pts, other[1])
+            if f_best is not None and f_other is not None and f_other - f_best > FEET_MARGIN:
+                hyps[0], hyps[i] = other, best
+            return
 
     def _feet_forward(self, pts: np.ndarray, x: np.ndarray) -> float | None:
         """How far (m) the points near the floor around the ankles lie in front of them, for
