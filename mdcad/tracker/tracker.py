@@ -85,7 +85,8 @@ WALK_EVIDENCE = 0.15
 WALK_COST_MARGIN = 0.10
 #: A heading race between hypotheses that fit about equally well goes to the one whose feet
 #: (the low points around the ankles) lie this much further forwards on average (m), once
-#: FEET_FRAMES frames have shown both.
+#: FEET_FRAMES frames have shown both (fewer keep the reported heading, never switch it);
+#: the same margin picks the first pose of someone standing (``Tracker._feet_first``).
 FEET_MARGIN = 0.03
 FEET_FRAMES = 3
 #: A frame shows the feet of someone standing when the pelvis moved less than this (m) since
