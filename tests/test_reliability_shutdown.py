@@ -215,16 +215,19 @@ def _wait_cameras_online(sub, n: int, frames: int = 25, timeout: float = 30.0) -
 
 
 def test_sigterm_while_playing_oni_files_through_openni2_and_restart(tmp_path, shared_data):
-    """Two `oni` cameras looping the shared rerecorded.oni through OpenNI2's OniFile driver: SIGTERM
-    mid-playback, after the files were reopened (more than one pass of 20 frames), exits 0 within 2 s
-    without a crash (OpenNI2 released in order); started again on the same config and port, both
-    cameras are found and online again. Three rounds."""
+    """Two `oni` cameras looping copies of the shared rerecorded.oni through OpenNI2's OniFile
+    driver (one file each: OpenNI2 plays a file to one player only): SIGTERM mid-playback, after the
+    files were reopened (more than one pass of 20 frames each), exits 0 within 2 s without a crash
+    (OpenNI2 released in order); started again on the same config and port, both cameras are found,
+    online and playing again. Three rounds."""
     if not _oni_available():
         pytest.skip("libOpenNI2 with the OniFile driver not available")
     from mdcad.geometry import Camera, look_at
     from mdcad.recording import save_rig
 
     src = shared_data / "oni" / "rerecorded.oni"
+    for n in ("a", "b"):
+        shutil.copy(src, tmp_path / f"{n}.oni")
     cams = []
     for i, n in enumerate(("a", "b")):
         T = look_at(np.array([3.0 * np.cos(i), 3.0 * np.sin(i), 1.5]), np.array([0.0, 0.0, 1.0]))
@@ -232,8 +235,8 @@ def test_sigterm_while_playing_oni_files_through_openni2_and_restart(tmp_path, s
     save_rig(tmp_path / "rig.yaml", cams)
     text = (
         "rig: rig.yaml\ncameras:\n"
-        f"  - {{name: a, source: oni, path: {src}, options: {{loop: true}}}}\n"
-        f"  - {{name: b, source: oni, path: {src}, options: {{loop: true}}}}\n" + CHEAP
+        "  - {name: a, source: oni, path: a.oni, options: {loop: true}}\n"
+        "  - {name: b, source: oni, path: b.oni, options: {loop: true}}\n" + CHEAP
     )
     cfg = write(tmp_path, text)
     port = free_port()
@@ -244,8 +247,8 @@ def test_sigterm_while_playing_oni_files_through_openni2_and_restart(tmp_path, s
             sub = Subscriber(d.port)
             sub.handshake(timeout=30.0)
             cams = _wait_cameras_online(sub, 2)
-            online = all(c["state"] == "online" for c in cams.values())
-            assert len(cams) == 2 and online, (cams, d.log[-2000:])
+            playing = all(c["state"] == "online" and c["frames"] > 25 for c in cams.values())
+            assert len(cams) == 2 and playing, (cams, d.log[-2000:])
             sub.close()
             rc, dt = d.terminate(f"oni playback (run {run})")
         finally:
