@@ -16,7 +16,7 @@ from mdcad.tracker.config import TrackerConfig
 from mdcad.tracker.offline import iter_poses
 from mdcad.tracker.tracker import Tracker
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.data]
 
 
 def marker_errors(rec_dir, seed: int) -> dict:
