@@ -31,20 +31,22 @@ class NormalPool:
         self._buf = np.empty(0)
         self._at = 0
 
+    def _top_up(self, size: int) -> None:
+        """Draw more numbers, after those not yet handed out, until ``size`` are held."""
+        left = self._buf[self._at:]
+        if len(left) < size:
+            self._buf = np.concatenate([left, self.rng.standard_normal(size - len(left))])
+            self._at = 0
+
     def fill(self) -> None:
         """Draw ahead up to ``capacity`` numbers."""
-        left = self._buf[self._at:]
-        if len(left) < self.capacity:
-            self._buf = np.concatenate([left, self.rng.standard_normal(self.capacity - len(left))])
-            self._at = 0
+        self._top_up(self.capacity)
 
     def take(self, shape) -> np.ndarray:
         """The next ``prod(shape)`` numbers as an array of ``shape`` (read-only)."""
         n = int(np.prod(shape))
         if len(self._buf) - self._at < n:
-            left = self._buf[self._at:]
-            self._buf = np.concatenate([left, self.rng.standard_normal(max(n, self.capacity) - len(left))])
-            self._at = 0
+            self._top_up(max(n, self.capacity))
         out = self._buf[self._at:self._at + n].reshape(shape)
         self._at += n
         out.flags.writeable = False

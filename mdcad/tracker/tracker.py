@@ -27,6 +27,7 @@ from mdcad.errors import CLError
 from mdcad.fusion.cloud import PointCloud
 from mdcad.likelihood.reference import LikelihoodParams, NumpyLikelihood
 from mdcad.model.kinematics import (
+    DOF_NAMES,
     JOINT_INDEX,
     LOWER,
     PARTITION_PARTS,
@@ -93,6 +94,18 @@ FEET_FRAMES = 3
 #: the last frame and both knees are bent less than this (rad).
 STILL_STEP_M = 0.02
 STRAIGHT_KNEE = 0.35
+#: The knee DOF of the state vector (``DOF_NAMES``: r_knee, l_knee).
+_KNEES = [DOF_NAMES.index("r_knee"), DOF_NAMES.index("l_knee")]
+
+
+def _straight_legs(x: np.ndarray) -> bool:
+    """Both knees of pose ``x`` bent less than ``STRAIGHT_KNEE``."""
+    return bool(np.max(np.abs(x[_KNEES])) < STRAIGHT_KNEE)
+
+
+def _turned_round(a: np.ndarray, b: np.ndarray) -> bool:
+    """Poses ``a`` and ``b`` face more than 90 degrees apart."""
+    return abs((a[3] - b[3] + np.pi) % (2 * np.pi) - np.pi) > np.pi / 2
 #: Pelvis travel within one second that lets a backwards-facing track be searched again,
 #: when its direction is within ~37 degrees of straight behind the track's heading (cosine
 #: below this): a side step, or a sideways sway while running, is not walking backwards.
@@ -525,9 +538,8 @@ class Tracker:
         # the best fit facing the other way, if it is close: both are tracked for a while
         self._rival = None
         for total, x, particles in hyps[1:]:
-            turn = abs((x[3] - self.x[3] + np.pi) % (2 * np.pi) - np.pi)
             close = total >= hyps[0][0] - RIVAL_MARGIN * abs(hyps[0][0])
-            if turn > np.pi / 2 and close and cfg.verify_frames:
+            if _turned_round(x, self.x) and close and cfg.verify_frames:
                 W = forward_kinematics(x, self.dims).world_to_part()[0]
                 self._rival = {"x": x, "particles": particles, "W": W, "frames": 0, "cost": [0.0, 0.0],
                                "start": self.x[:2].copy()}  # fmt: skip
@@ -686,9 +698,8 @@ class Tracker:
         rival["frames"] += 1
         # the feet tell the heading only while the person stands (a stride's feet and knees
         # mislead it): both hypotheses' pelvis nearly still since the last frame, legs straight
-        still = all(
-            np.linalg.norm(h[0:2] - p[0:2]) < STILL_STEP_M and max(abs(h[17]), abs(h[21])) < STRAIGHT_KNEE
-            for h, p in ((self.x, before), (rival["x"], rival_before)))  # fmt: skip
+        still = all(np.linalg.norm(h[0:2] - p[0:2]) < STILL_STEP_M and _straight_legs(h)
+                    for h, p in ((self.x, before), (rival["x"], rival_before)))  # fmt: skip
         if still:
             f_main, f_rival = self._feet_forward(pts, self.x), self._feet_forward(pts, rival["x"])
             if f_main is not None and f_rival is not None:
@@ -799,10 +810,9 @@ class Tracker:
         now faces the right way."""
         best = hyps[0]
         for i, other in enumerate(hyps[1:], 1):
-            turn = abs((other[1][3] - best[1][3] + np.pi) % (2 * np.pi) - np.pi)
-            if turn <= np.pi / 2 or -other[0] > (1 + WALK_COST_MARGIN) * -best[0]:
+            if not _turned_round(other[1], best[1]) or -other[0] > (1 + WALK_COST_MARGIN) * -best[0]:
                 continue
-            if max(abs(h[1][k]) for h in (best, other) for k in (17, 21)) >= STRAIGHT_KNEE:
+            if not (_straight_legs(best[1]) and _straight_legs(other[1])):
                 return
             f_best, f_other = self._feet_forward(pts, best[1]), self._feet_forward(pts, other[1])
             if f_best is not None and f_other is not None and f_other - f_best > FEET_MARGIN:
