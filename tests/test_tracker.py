@@ -269,24 +269,31 @@ def test_an_initialisation_searches_each_leg_on_its_own_half_of_the_body():
     assert len(np.intersect1d(left, right)) == 6  # the band across the mid-plane: both
 
 
+def feet_points(x, seed: int) -> np.ndarray:
+    """40 points on each foot of pose ``x``: heel (0.05 m behind the ankle) to toe (0.15 m in
+    front) along its heading, 3 cm below the ankle joint, 1 cm noise."""
+    from mdcad.model.kinematics import JOINT_INDEX
+
+    joints = forward_kinematics(x, DIMS).joints[0]
+    fwd = np.array([np.cos(x[3]), np.sin(x[3]), 0.0])
+    rng = np.random.default_rng(seed)
+    feet = []
+    for name in ("rankle", "lankle"):
+        u = rng.uniform(-0.05, 0.15, 40)  # heel to toe along the foot
+        a = joints[JOINT_INDEX[name]] + [0.0, 0.0, -0.03]
+        feet.append(a + u[:, None] * fwd + rng.normal(0, 0.01, (40, 3)))
+    return np.concatenate(feet).astype(np.float32)
+
+
 def test_feet_tell_the_heading_of_someone_standing():
     """The low points around the ankles (the feet, which the model lacks) lie in front of
     them: positive facing the right way, negative turned round, None without feet points;
     and they decide a heading race that the fit alone leaves open."""
-    from mdcad.model.kinematics import JOINT_INDEX
     from mdcad.tracker.tracker import FEET_FRAMES
 
     tr = Tracker(cfg(), CAMS, subject=DIMS)
     x = rest_pose(position=(0.2, -0.1, STAND_Z), yaw=0.6)
-    joints = forward_kinematics(x, DIMS).joints[0]
-    fwd = np.array([np.cos(0.6), np.sin(0.6), 0.0])
-    rng = np.random.default_rng(2)
-    feet = []
-    for name in ("rankle", "lankle"):
-        a = joints[JOINT_INDEX[name]]
-        u = rng.uniform(-0.05, 0.15, 40)  # heel to toe along the foot
-        feet.append(a + u[:, None] * fwd + [0.0, 0.0, -0.03] + rng.normal(0, 0.01, (40, 3)))
-    pts = np.concatenate(feet).astype(np.float32)
+    pts = feet_points(x, seed=2)
     ahead = tr._feet_forward(pts, x)
     turned = x.copy()
     turned[3] += np.pi
@@ -307,21 +314,17 @@ def test_feet_tell_the_heading_of_someone_standing():
 def test_an_initialisation_of_someone_standing_faces_the_way_the_feet_point():
     """Of two hypotheses turned round from each other that fit within 10 %, the one whose
     feet lie forwards is put first, when both stand with straight knees."""
-    from mdcad.model.kinematics import JOINT_INDEX
+    from mdcad.tracker.tracker import _KNEES
 
     tr = Tracker(cfg(), CAMS, subject=DIMS)
     x = rest_pose(position=(0.2, -0.1, STAND_Z), yaw=0.6)
-    joints = forward_kinematics(x, DIMS).joints[0]
-    fwd = np.array([np.cos(0.6), np.sin(0.6), 0.0])
-    rng = np.random.default_rng(4)
-    pts = np.concatenate([joints[JOINT_INDEX[a]] + rng.uniform(-0.05, 0.15, (40, 1)) * fwd
-                          + [0.0, 0.0, -0.03] for a in ("rankle", "lankle")]).astype(np.float32)  # fmt: skip
+    pts = feet_points(x, seed=4)
     turned = x.copy()
     turned[3] += np.pi
 
     def first(cost_turned, cost_right, knee=0.0):
         right = x.copy()
-        right[[17, 21]] = knee
+        right[_KNEES] = knee
         hyps = [(-cost_turned, turned, {}), (-cost_right, right, {})]
         tr._feet_first(pts, hyps)
         return "right" if hyps[0][1] is right else "turned"
