@@ -36,7 +36,8 @@ def test_standing_height_adds_up():
         assert top == pytest.approx(d.height, abs=1e-9)
 
 
-@pytest.mark.parametrize("motion", ["procedural-walk", "procedural-wave", "stand"])
+@pytest.mark.parametrize("motion", ["procedural-walk", "procedural-wave", "stand", "procedural-squat",
+                                    "procedural-kick"])
 def test_skeleton_bones_have_the_subject_dimensions_at_any_time(motion):
     body = Body.random(np.random.default_rng(5))
     actor = Actor(body, load_motion(motion))

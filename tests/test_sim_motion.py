@@ -148,6 +148,47 @@ def test_procedural_motions_need_no_files_and_loop(name, tmp_path, monkeypatch):
     assert abs(abs(m.total_turn()) - 2 * np.pi) < 1e-6  # each turns once per loop
 
 
+def _rel(m, joint):
+    """A joint relative to the pelvis, in the body's heading frame (x forward, y left)."""
+    yaw = heading(m.joints)
+    c, s = np.cos(yaw), np.sin(yaw)
+    d = m.joints[:, SIM_INDEX[joint]] - m.joints[:, SIM_INDEX["pelvis"]]
+    return np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], d[:, 2]], axis=1)
+
+
+def test_motions_on_the_spot_do_what_they_are_named():
+    squat = load_motion("procedural-squat")
+    # feet planted (they turn with the body, on the spot) while the pelvis drops by more than 0.25 m
+    yaw = 2 * np.pi * np.arange(squat.frames) / squat.frames  # one turn per loop
+    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+    ankles = squat.joints[:, [SIM_INDEX["rankle"], SIM_INDEX["lankle"]]]
+    turned_back = np.stack([c * ankles[..., 0] + s * ankles[..., 1], -s * ankles[..., 0] + c * ankles[..., 1],
+                            ankles[..., 2]], axis=-1)  # fmt: skip
+    assert np.ptp(turned_back, axis=0).max() < 1e-6
+    assert np.ptp(squat.joints[:, SIM_INDEX["pelvis"], 2]) > 0.25
+    kick = load_motion("procedural-kick")
+    fwd = {side: _rel(kick, side + "ankle")[:, 0] for side in "rl"}
+    up = {side: kick.joints[:, SIM_INDEX[side + "ankle"], 2] for side in "rl"}
+    # each foot goes forward and up in turn, never both at once
+    assert min(fwd["r"].max(), fwd["l"].max()) > 0.5 and min(up["r"].max(), up["l"].max()) > 0.6
+    assert np.minimum(up["r"], up["l"]).max() < 0.1
+    bow = load_motion("procedural-bow")
+    neck = _rel(bow, "neck")
+    assert neck[:, 0].max() > 0.35 and neck[:, 0].min() < 0.05  # the trunk bends forward and back up
+    assert np.ptp(bow.joints[:, SIM_INDEX["rankle"], 2]) < 0.01  # the feet stay down
+    punch = load_motion("procedural-punch")
+    reach = {side: _rel(punch, side + "wrist")[:, 0] for side in "rl"}
+    # a straight punch of each arm in turn: one wrist far forward while the other stays in guard
+    assert min(reach["r"].max(), reach["l"].max()) > 0.5
+    assert np.minimum(reach["r"], reach["l"]).max() < 0.45
+    jacks = load_motion("procedural-jacks")
+    wrist_up = _rel(jacks, "rwrist")[:, 2]
+    ankles = jacks.joints[:, [SIM_INDEX["rankle"], SIM_INDEX["lankle"]]]
+    feet_apart = np.linalg.norm(ankles[:, 0] - ankles[:, 1], axis=1)
+    assert wrist_up.max() > 0.7 and wrist_up.min() < 0  # hands over the head and down by the sides
+    assert np.ptp(feet_apart) > 0.3
+
+
 def test_default_motion_is_the_procedural_circle_walk(tmp_path, monkeypatch):
     monkeypatch.setenv("MDCAD_MOCAP_DIR", str(tmp_path))
     m = load_motion(None)

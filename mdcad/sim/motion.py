@@ -70,7 +70,8 @@ BVH_CLIPS = {
     "raise-hands": "dataset-2_raise-up-both-hands_normal_001.bvh",
     "circle-walk": "dataset-2_walk-turn-left_normal_001.bvh",
 }
-PROCEDURAL = ("procedural-walk", "procedural-wave", "stand")
+PROCEDURAL = ("procedural-walk", "procedural-wave", "stand", "procedural-kick", "procedural-squat",
+              "procedural-bow", "procedural-punch", "procedural-jacks")  # fmt: skip
 MOTIONS = PROCEDURAL + tuple(BVH_CLIPS)
 
 #: Radius of the pelvis path of the circle walks (m).
@@ -333,7 +334,8 @@ def _fk_joints(poses: np.ndarray) -> np.ndarray:
 
 
 def procedural(name: str, fps: float = 30.0) -> Motion:
-    """The built-in motions (no files): ``procedural-walk``, ``procedural-wave``, ``stand``."""
+    """The built-in motions (no files): ``procedural-walk``, ``procedural-wave``, ``stand`` and
+    the motions on the spot of ``_ON_THE_SPOT``."""
     d = np.deg2rad
     if name == "procedural-walk":
         speed, stride_time = 0.7, 1.1
@@ -379,4 +381,77 @@ def procedural(name: str, fps: float = 30.0) -> Motion:
             x[:, 9] = d(15) + lift * (d(30) + d(25) * np.sin(w))
             x[:, 13] = d(15) + lift * (d(30) + d(25) * np.sin(w + np.pi))
         return Motion(name, _fk_joints(x), fps)
+    if name in _ON_THE_SPOT:
+        return Motion(name, _fk_joints(_on_the_spot(name, fps)), fps)
     raise ConfigError(None, "motion", f"unknown procedural motion {name!r} (known: {', '.join(PROCEDURAL)})")
+
+
+#: Motions on the spot that none of the named clips shows (each turns once per 12 s loop, so
+#: that both cameras see every side): a front kick of each leg in turn, squats with the feet
+#: planted, bows from the hips, punches of each arm in turn from a guard, jumping jacks.
+_ON_THE_SPOT = ("procedural-kick", "procedural-squat", "procedural-bow", "procedural-punch",
+                "procedural-jacks")  # fmt: skip
+
+
+def _bump(u):
+    """0 -> 1 -> 0 smoothly as ``u`` goes over [0, 1] (0 outside)."""
+    return 0.5 - 0.5 * np.cos(2 * np.pi * np.clip(u, 0.0, 1.0))
+
+
+def _on_the_spot(name: str, fps: float) -> np.ndarray:
+    """Tracker-model poses ``(T, 22)`` of the ``_ON_THE_SPOT`` motions (every cycle divides
+    the 12 s loop, so the loop is seamless)."""
+    d = np.deg2rad
+    period = 12.0
+    n = int(round(period * fps))
+    t = np.arange(n) / fps
+    x = np.tile(rest_pose((0.0, 0.0, 0.95)), (n, 1))
+    x[:, 3] = 2 * np.pi * t / period
+    if name == "procedural-kick":  # 1.5 s per kick, legs in turn; the arms go out for balance
+        u = (t % 1.5) / 1.5
+        b = _bump(u / 0.5)
+        right = (np.floor(t / 1.5) % 2) == 0
+        x[:, 14] += right * b * d(75)
+        x[:, 18] += ~right * b * d(75)
+        knee = b * d(40) * (1 - np.sin(np.pi * np.clip(u / 0.5, 0, 1)))  # chambered, then straight
+        x[:, 17] += right * knee
+        x[:, 21] += ~right * knee
+        x[:, 7] += b * d(25)
+        x[:, 11] += b * d(25)
+        x[:, 4] -= b * d(8)
+    elif name == "procedural-squat":  # 3 s per squat, feet planted, arms forward
+        b = _bump((t % 3.0) / 3.0)
+        hip, knee = d(85) * b, d(115) * b
+        dims = BodyDimensions.standard()
+        # the ankle stays where it is: the pelvis drops and moves back by what the bent leg
+        # takes in (thigh at ``hip`` from the vertical, shank at ``knee - hip`` behind it)
+        drop = dims.upper_leg * (1 - np.cos(hip)) + dims.lower_leg * (1 - np.cos(knee - hip))
+        back = dims.upper_leg * np.sin(hip) - dims.lower_leg * np.sin(knee - hip)
+        x[:, 0] -= back * np.cos(x[:, 3])
+        x[:, 1] -= back * np.sin(x[:, 3])
+        x[:, 2] -= drop
+        x[:, 4] = d(40) * b
+        x[:, 14] = x[:, 18] = hip + x[:, 4]  # hip flexion is measured from the bent trunk
+        x[:, 17] = x[:, 21] = knee
+        x[:, 6] = x[:, 10] = d(85) * b
+    elif name == "procedural-bow":  # 2.4 s per bow from the hips
+        b = _bump((t % 2.4) / 2.4)
+        x[:, 4] = d(60) * b
+        x[:, 14] = x[:, 18] = d(55) * b  # hip flexion from the trunk: the legs stay nearly upright
+        x[:, 6] = x[:, 10] = d(40) * b
+    elif name == "procedural-punch":  # guard; a straight punch every 0.6 s, arms in turn
+        b = _bump((t % 0.6) / 0.6)
+        right = (np.floor(t / 0.6) % 2) == 0
+        for on, sh in ((right, 6), (~right, 10)):
+            x[:, sh] = d(30) + on * b * d(60)
+            x[:, sh + 1] = d(15)
+            x[:, sh + 3] = d(110) - on * b * d(100)
+        x[:, 14] = x[:, 18] = d(10)
+        x[:, 17] = x[:, 21] = d(20)
+        x[:, 2] = 0.93
+    elif name == "procedural-jacks":  # 1.2 s per jumping jack
+        b = _bump((t % 1.2) / 1.2)
+        x[:, 7] = x[:, 11] = d(10) + d(150) * b
+        x[:, 15] = x[:, 19] = d(22) * b
+        x[:, 2] += 0.04 * np.clip(np.sin(2 * np.pi * t / 0.6), 0, None) ** 2 - 0.05 * b
+    return x
