@@ -368,12 +368,13 @@ def test_a_limb_that_jumps_is_refound_by_finish_after_the_pose_is_out():
         tr.step(cloud(x, seq=i, t=i / 30))
     y = x.copy()
     y[list(PARTITIONS["rarm"])] = [-1.5, 0.3, 0.0, 1.2]  # the right arm swung up and out
+    before = tr.redetections  # the first frames may have re-found a limb of the initial pose
     est = tr.estimate(cloud(y, seq=4, t=4 / 30))
-    assert marker_error(est, y).max() > 0.4 and tr.redetections == 0
+    assert marker_error(est, y).max() > 0.4 and tr.redetections == before
     tr.finish()
-    assert tr.redetections == 1
+    assert tr.redetections == before + 1
     assert np.linalg.norm(forward_kinematics(tr.x, DIMS).joints[0] - forward_kinematics(y, DIMS).joints[0],
                           axis=1).max() < 0.1  # fmt: skip
     tr.finish()  # nothing left to do
-    assert tr.redetections == 1
+    assert tr.redetections == before + 1
     assert marker_error(tr.step(cloud(y, seq=5, t=5 / 30)), y).max() < 0.1

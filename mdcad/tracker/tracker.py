@@ -143,6 +143,10 @@ def make_likelihood(config: TrackerConfig, shape: ShapeModel):
 TORSO_CONTEXT = (1, 3, 5, 6)
 _TORSO_SCORED = (0, *TORSO_CONTEXT, HEAD)
 _TORSO_REST = [q for q in range(9) if q not in _TORSO_SCORED]
+#: The initial search of the trunk scores it with the upper legs hanging straight down (the
+#: rest pose) and the head (see ``Tracker.initialise``).
+INIT_THIGHS = (5, 6)
+INIT_TORSO_PARTS = (0, *INIT_THIGHS, HEAD)
 #: Coupled joint limits per partition, beyond the LOWER/UPPER box (the shoulders).
 _CONSTRAIN = {"rarm": constrain_arms, "larm": constrain_arms}
 
@@ -509,15 +513,24 @@ class Tracker:
             yaws = [heading]
         half = np.array([0.12, 0.12, 0.08, 0.45, 0.3, 0.2])
         ctx = self._prepare(None, None)
+        # The trunk is searched with the thighs hanging straight down and the head riding on
+        # it (INIT_TORSO_PARTS): scored alone, an elliptic trunk slid sideways and rolled to
+        # take in arms held in front of it (8 cm and 12 degrees on a punch), the legs then
+        # hung from hips beside their points and crossed. A thigh that hangs where no leg is
+        # explains nothing and costs nothing (eq. 8 takes each point's best part), so a
+        # raised or bent leg does not push the trunk away; standing legs pin down where the
+        # hips are.
+        T = forward_kinematics(rest_pose(), self.dims).transforms[0]
+        rel = np.concatenate([rigid_inverse(T[0]) @ T[list(INIT_THIGHS)], np.eye(4)[None]])
 
-        def torso_alone(p):
-            return self._timed(self.lik.evaluate_torso, ctx, p, None, (0,))
+        def torso_first(p):
+            return self._timed(self.lik.evaluate_torso, ctx, p, rel, INIT_TORSO_PARTS)
 
         hyps = []
         for yaw in yaws:
             mid = np.array([*centre, yaw, 0.0, 0.0])
             P = rng.uniform(mid - half, mid + half, size=(m, 6))
-            P, est, _ = anneal(rng, P, half / 3, cfg.init_layers, cfg.layer_decay, cfg.survival, torso_alone,
+            P, est, _ = anneal(rng, P, half / 3, cfg.init_layers, cfg.layer_decay, cfg.survival, torso_first,
                                LOWER[0:6], UPPER[0:6], first_noise=False,
                                normal=self._normal.take)  # fmt: skip
             self.particles = {"torso": P}
