@@ -198,7 +198,8 @@ def anneal_batch(
     for layer in range(layers):
         if layer > 0 or first_noise:
             x += normal((b, m, d)) * (sig * decay**layer)
-            np.clip(x, lo, hi, out=x)
+            np.maximum(x, lo, out=x)  # np.clip, without its per-call overhead (28 calls a frame)
+            np.minimum(x, hi, out=x)
             limit(x)
         ll = np.asarray(score(x), dtype=np.float64).reshape(b, m)
         if layer == layers - 1:

@@ -669,7 +669,8 @@ class Tracker:
             dof = list(PARTITIONS[name])
             pick = self.rng.random(len(P)) < frac
             P[pick] += step[dof]
-            np.clip(P, LOWER[dof], UPPER[dof], out=P)
+            np.maximum(P, LOWER[dof], out=P)
+            np.minimum(P, UPPER[dof], out=P)
             if name in _CONSTRAIN:
                 _CONSTRAIN[name](P)
 
