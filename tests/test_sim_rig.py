@@ -7,8 +7,8 @@ import pytest
 
 from mdcad.cli import main
 from mdcad.errors import ConfigError
-from mdcad.geometry import KINECT_V1
-from mdcad.recording import Recording
+from mdcad.geometry import KINECT_V1, Camera, look_at
+from mdcad.recording import Recording, load_rig, save_rig
 from mdcad.sim import SimulatedRig, rig_cameras, simulate
 
 
@@ -133,3 +133,32 @@ def test_cli_plays_a_bvh_clip(tmp_path, mocap_dir, monkeypatch):
         main(["simulate", str(tmp_path / "file"), "--motion", str(clip), "--seconds", "0.2", "--quiet"]) == 0
     )
     assert Recording(tmp_path / "file").groundtruth is not None
+
+
+def test_a_rig_file_is_simulated_as_it_is_laid_out(tmp_path, capsys):
+    """--rig: a real rig's cameras (here two 90 degrees apart, one high and one low, the
+    high one a 525-focal camera) are simulated where they stand; the room clears them."""
+    def cam(name, eye, **kw):
+        return Camera(name=name, depth_scale=0.001, T_world_camera=look_at(np.array(eye), (0, 0, 0.9)),
+                      **{**KINECT_V1, **kw})
+
+    cams = [cam("front", [2.6, 0.0, 2.5], fx=525.0, fy=525.0), cam("side", [0.0, 3.9, 0.8])]
+    save_rig(tmp_path / "rig.yaml", cams)
+    out = tmp_path / "rec"
+    assert main(["simulate", str(out), "--rig", str(tmp_path / "rig.yaml"), "--seconds", "0.2", "--seed", "4",
+                 "--quiet"]) == 0  # fmt: skip
+    got = load_rig(out / "rig.yaml")
+    assert [c.name for c in got] == ["front", "side"] and got[0].fx == 525.0
+    assert all(np.allclose(a.T_world_camera, b.T_world_camera) for a, b in zip(got, cams, strict=True))
+    rig = SimulatedRig(cameras=cams, seed=4)
+    assert rig.room.half >= 3.9 + 0.6 and rig.room.height >= 2.8
+    rec = Recording(out)
+    for name in ("front", "side"):  # the person is in both views
+        assert (rec.read_labels(name, 0) > 0).sum() > 2000
+    assert main(["simulate", str(tmp_path / "both"), "--rig", str(tmp_path / "rig.yaml"), "--cameras", "2",
+                 "--quiet"]) == 78  # fmt: skip
+    assert "either --rig or --cameras" in capsys.readouterr().err
+    with pytest.raises(ConfigError, match="below the floor"):
+        SimulatedRig(cameras=[cam("pit", [3.0, 0.0, -0.2])])
+    with pytest.raises(ConfigError, match="unique"):
+        SimulatedRig(cameras=[cams[0], cams[0]])

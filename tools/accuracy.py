@@ -2,12 +2,15 @@
 """Accuracy matrix of docs/accuracy.md: simulate, track and evaluate (Table I) per case.
 
     python3 tools/accuracy.py --out work/accuracy [--seeds 201,202,203] [--particles 2000]
-        [--cases circle2,circle2-nosubject,circle1,wave2,raise2] [--jobs 1]
+        [--cases matrix|motions|rigs|all|circle2,circle1,...] [--jobs 1]
 
-Each case is a simulated recording (``mdcad simulate``) of a motion clip from the real
-motion capture in ../shared/data/mocap, tracked with ``mdcad track`` and scored with
-``mdcad eval``. Prints a table of mean and spread over the seeds and writes
-``summary.json``. The seeds are not the ones the tracker was developed on.
+Each case is a simulated recording (``mdcad simulate``), tracked with ``mdcad track`` and
+scored with ``mdcad eval``: ``matrix`` (the default) the motion-capture clips of
+../shared/data/mocap on the default rig; ``motions`` the built-in motions on the spot that
+no clip shows (6 s each); ``rigs`` the 360-degree walk on other camera layouts (written as
+``rig-*.yaml`` into the output folder and simulated with ``mdcad simulate --rig``). Prints a
+table of mean and spread over the seeds and writes ``summary.json``. The seeds are not the
+ones the tracker was developed on.
 """
 
 from __future__ import annotations
@@ -22,15 +25,53 @@ from pathlib import Path
 
 import numpy as np
 
-CASES = {
-    # name: (motion, track args)
-    "circle2": ("circle-walk", []),
-    "circle2-nosubject": ("circle-walk", ["--no-subject"]),
-    "circle1": ("circle-walk", ["--cameras", "k0"]),
-    "circle1-k1": ("circle-walk", ["--cameras", "k1"]),
-    "wave2": ("wave", []),
-    "raise2": ("raise-hands", []),
+ROOT = Path(__file__).resolve().parent.parent
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))  # this checkout's mdcad, installed or not
+
+#: Other camera layouts: (azimuth degrees, distance m, height m) per camera, each looking at
+#: (0, 0, 0.9) (the default rig: two cameras at 225 and 45 degrees, 3.6 m, 1.2 m high).
+RIGS = {
+    "high": [(225, 3.0, 2.3), (45, 3.0, 2.3)],  # opposite corners, near the ceiling
+    "far": [(225, 4.5, 1.6), (45, 4.5, 1.6)],
+    "low": [(200, 2.4, 0.8), (350, 2.4, 0.8)],  # table height, both on one side of the walk
+    "ninety": [(225, 2.6, 1.2), (315, 2.6, 1.2)],  # two cameras a quarter turn apart
+    "uneven3": [(0, 2.6, 1.0), (100, 3.3, 1.8), (220, 2.9, 2.4)],
 }
+
+CASES = {
+    # name: (motion, rig layout or None, seconds or None, track args)
+    "circle2": ("circle-walk", None, None, []),
+    "circle2-nosubject": ("circle-walk", None, None, ["--no-subject"]),
+    "circle1": ("circle-walk", None, None, ["--cameras", "k0"]),
+    "circle1-k1": ("circle-walk", None, None, ["--cameras", "k1"]),
+    "wave2": ("wave", None, None, []),
+    "raise2": ("raise-hands", None, None, []),
+    **{m: (f"procedural-{m}", None, 6.0, []) for m in ("kick", "squat", "bow", "punch", "jacks")},
+    **{f"rig-{r}": ("circle-walk", r, None, []) for r in RIGS},
+}
+GROUPS = {
+    "matrix": ["circle2", "circle2-nosubject", "circle1", "circle1-k1", "wave2", "raise2"],
+    "motions": ["kick", "squat", "bow", "punch", "jacks"],
+    "rigs": [f"rig-{r}" for r in RIGS],
+}
+GROUPS["all"] = [c for g in ("matrix", "motions", "rigs") for c in GROUPS[g]]
+
+
+def write_rig(out: Path, name: str) -> Path:
+    """``out/rig-NAME.yaml``: the Kinect v1 cameras of ``RIGS[name]``."""
+    from mdcad.geometry import KINECT_V1, Camera, look_at
+    from mdcad.recording import save_rig
+
+    cams = []
+    for i, (az, dist, height) in enumerate(RIGS[name]):
+        a = np.deg2rad(az)
+        eye = np.array([dist * np.cos(a), dist * np.sin(a), height])
+        cams.append(Camera(name=f"k{i}", depth_scale=0.001, T_world_camera=look_at(eye, (0.0, 0.0, 0.9)),
+                           **KINECT_V1))  # fmt: skip
+    path = out / f"rig-{name}.yaml"
+    save_rig(path, cams)
+    return path
 
 
 def sh(cmd: list[str]) -> str:
@@ -41,11 +82,14 @@ def sh(cmd: list[str]) -> str:
 
 
 def run_case(out: Path, case: str, seed: int, particles: int) -> dict:
-    motion, extra = CASES[case]
-    rec = out / f"{motion}_{seed}"
+    motion, rig, seconds, extra = CASES[case]
+    rec = out / (f"{motion}_{seed}" if rig is None else f"{motion}-rig-{rig}_{seed}")
     if not (rec / "groundtruth.csv").is_file():
+        sim = ["--rig", str(write_rig(out, rig))] if rig is not None else []
+        if seconds is not None:
+            sim += ["--seconds", str(seconds)]
         sh([sys.executable, "-m", "mdcad", "simulate", str(rec), "--motion", motion, "--seed", str(seed),
-            "--quiet"])
+            "--quiet", *sim])  # fmt: skip
     poses = out / f"{case}_{seed}.jsonl"
     t0 = time.perf_counter()
     summary = sh([sys.executable, "-m", "mdcad", "track", str(rec), "--out", str(poses), "--particles",
@@ -64,16 +108,16 @@ def main() -> int:
     ap.add_argument("--out", default="work/accuracy")
     ap.add_argument("--seeds", default="201,202,203")
     ap.add_argument("--particles", type=int, default=2000)
-    ap.add_argument("--cases", default=",".join(CASES))
+    ap.add_argument("--cases", default="matrix", help="case names or groups (matrix, motions, rigs, all)")
     ap.add_argument("--jobs", type=int, default=1, help="cases run in parallel")
     args = ap.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     seeds = [int(s) for s in args.seeds.split(",")]
-    cases = args.cases.split(",")
+    cases = [c for name in args.cases.split(",") for c in GROUPS.get(name, [name])]
     for c in cases:
         if c not in CASES:
-            sys.exit(f"unknown case {c!r} (known: {', '.join(CASES)})")
+            sys.exit(f"unknown case {c!r} (known: {', '.join([*GROUPS, *CASES])})")
     jobs = [(c, s) for c in cases for s in seeds]
     # simulate each recording once before tracking in parallel
     with ThreadPoolExecutor(max_workers=args.jobs) as ex:

@@ -1,4 +1,4 @@
-"""``mdcad simulate OUT [--motion NAME|FILE.bvh] [--cameras N] [--seconds S] [--seed N]``.
+"""``mdcad simulate OUT [--motion NAME|FILE.bvh] [--cameras N | --rig RIG.yaml] [--seconds S] [--seed N]``.
 
 Writes a simulated multi-Kinect recording (format v1 with labels, subject.yaml and
 groundtruth.csv); see ``docs/simulator.md``.
@@ -19,7 +19,10 @@ def add_arguments(p):
     p.add_argument("out", help="output recording directory (created; must be empty or absent)")
     p.add_argument("--motion", default=None, metavar="NAME|FILE.bvh",
                    help=f"motion: {', '.join(MOTIONS)} or a BVH file (default {DEFAULT_MOTION})")  # fmt: skip
-    p.add_argument("--cameras", type=int, default=2, help="number of simulated Kinect v1 cameras (default 2)")
+    p.add_argument("--cameras", type=int, default=None,
+                   help="number of simulated Kinect v1 cameras on the default circle (default 2)")
+    p.add_argument("--rig", default=None, metavar="RIG.yaml",
+                   help="simulate these cameras instead (a rig.yaml of a recording or mdcad calibrate)")
     p.add_argument(
         "--seconds", type=float, default=None, help="length in seconds (default: one loop of the motion)"
     )
@@ -44,7 +47,10 @@ def run(args) -> int:
         if show and (done % 30 == 0 or done == total):
             print(f"\rframe {done}/{total}", end="", file=sys.stderr, flush=True)
 
-    simulate(out, motion=args.motion, cameras=args.cameras, seconds=args.seconds, seed=args.seed,
+    if args.rig is not None and args.cameras is not None:
+        raise ConfigError(None, "--rig", "give either --rig or --cameras, not both")
+    cameras = args.rig if args.rig is not None else (2 if args.cameras is None else args.cameras)
+    simulate(out, motion=args.motion, cameras=cameras, seconds=args.seconds, seed=args.seed,
              progress=progress)  # fmt: skip
     if show:
         print(file=sys.stderr)

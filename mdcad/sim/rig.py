@@ -51,14 +51,42 @@ def rig_cameras(n: int = 2) -> tuple[list[Camera], Room]:
     if not isinstance(n, (int, np.integer)) or isinstance(n, bool) or not 1 <= n <= 16:
         raise ConfigError(None, "cameras", f"expected 1..16 simulated cameras, got {n!r}")
     cams = []
-    half = 3.0
     for i in range(n):
         a = np.deg2rad(225.0) + 2 * np.pi * i / n
         eye = np.array([CAMERA_DISTANCE * np.cos(a), CAMERA_DISTANCE * np.sin(a), CAMERA_HEIGHT])
-        half = max(half, float(np.abs(eye[:2]).max()) + 0.6)
         cams.append(Camera(name=f"k{i}", depth_scale=0.001, T_world_camera=look_at(eye, CAMERA_TARGET),
                            **KINECT_V1))  # fmt: skip
-    return cams, Room(half=half)
+    return cams, room_for(cams)
+
+
+def room_for(cameras: list[Camera]) -> Room:
+    """The box room around ``cameras``: walls at least 3 m from the centre and 0.6 m behind
+    every camera, the ceiling 2.8 m high or 0.3 m above the highest camera."""
+    eyes = np.array([c.T_world_camera[:3, 3] for c in cameras])
+    half = max(3.0, float(np.abs(eyes[:, :2]).max()) + 0.6)
+    return Room(half=half, height=max(2.8, float(eyes[:, 2].max()) + 0.3))
+
+
+def _rig_layout(cameras) -> tuple[list[Camera], Room]:
+    """``cameras``: a number of cameras on the default circle (:func:`rig_cameras`), a list of
+    :class:`Camera`, or the path of a ``rig.yaml`` (a recording's or ``mdcad calibrate``'s)."""
+    if isinstance(cameras, (str, Path)):
+        from mdcad.recording import load_rig
+
+        cameras = load_rig(cameras)
+    if isinstance(cameras, (list, tuple)):
+        cams = list(cameras)
+        if not cams or not all(isinstance(c, Camera) for c in cams) or not 1 <= len(cams) <= 16:
+            raise ConfigError(None, "cameras", f"expected a list of 1..16 cameras, got {cameras!r}")
+        names = [c.name for c in cams]
+        if len(set(names)) != len(names):
+            raise ConfigError(None, "cameras", f"camera names must be unique, got {names}")
+        eyes = np.array([c.T_world_camera[:3, 3] for c in cams])
+        if (eyes[:, 2] <= 0).any():
+            bad = [c.name for c, e in zip(cams, eyes, strict=True) if e[2] <= 0]
+            raise ConfigError(None, "cameras", f"camera(s) {', '.join(bad)} at or below the floor (z <= 0)")
+        return cams, room_for(cams)
+    return rig_cameras(cameras)
 
 
 class _CameraState:
@@ -118,12 +146,17 @@ class SimulatedRig:
     >>> rig.groundtruth_at(0.5)          # (4, 3) RW, LW, RA, LA world metres
     >>> src = rig.source("k0")           # live Source of camera k0 (kind "simulated")
 
+    ``cameras``: how many cameras stand on the default 3.6 m circle, or the cameras themselves
+    (a list of :class:`~mdcad.geometry.Camera`, or the path of a ``rig.yaml`` as a recording
+    or ``mdcad calibrate`` writes it: a real rig's layout and intrinsics, rendered with the
+    Kinect v1 sensor model; the room's walls and ceiling stand clear of the cameras).
     ``motion``: a name of :data:`mdcad.sim.motion.MOTIONS`, a ``.bvh`` path, a
     :class:`~mdcad.sim.motion.Motion`, or None for the default. Everything random (body,
     timing, sensor noise) follows from ``seed``.
     """
 
-    def __init__(self, cameras: int = 2, motion: str | Motion | None = None, seed: int = 0,
+    def __init__(self, cameras: int | list[Camera] | str | Path = 2, motion: str | Motion | None = None,
+                 seed: int = 0,
                  sensor: KinectV1Model | None = None, rate_hz: float = CAMERA_RATE):  # fmt: skip
         if isinstance(rate_hz, bool) or not isinstance(rate_hz, (int, float)) or not 0 < rate_hz <= 120:
             raise ConfigError(None, "rate_hz", f"expected a camera rate in (0, 120] Hz, got {rate_hz!r}")
@@ -137,7 +170,7 @@ class SimulatedRig:
         body_seq, cam_seq = ss.spawn(2)
         self.body = Body.random(np.random.default_rng(body_seq))
         self.actor = Actor(self.body, self.motion)
-        self.cameras, self.room = rig_cameras(cameras)
+        self.cameras, self.room = _rig_layout(cameras)
         seqs = cam_seq.spawn(len(self.cameras))
         self._state = {c.name: _CameraState(i, c, self.room, self.sensor, s, self.rate_hz)
                        for i, (c, s) in enumerate(zip(self.cameras, seqs, strict=True))}  # fmt: skip
@@ -272,14 +305,16 @@ class SimulatedRig:
 def simulate(
     out: str | Path,
     motion: str | Motion | None = None,
-    cameras: int = 2,
+    cameras: int | list[Camera] | str | Path = 2,
     seconds: float | None = None,
     seed: int = 0,
     progress: Callable[[int, int], None] | None = None,
 ) -> Path:
     """Write a simulated recording (format v1) to ``out`` and return its path.
 
-    ``seconds``: length (default: one loop of the motion). Writes rig.yaml, per-camera depth
+    ``cameras``: a number of cameras on the default circle, a list of cameras or the path of a
+    ``rig.yaml`` to simulate (see :class:`SimulatedRig`). ``seconds``: length (default: one
+    loop of the motion). Writes rig.yaml, per-camera depth
     PNGs (uint16 mm) with label PNGs (1 = person), subject.yaml (true joint-centre
     dimensions), groundtruth.csv (RW, LW, RA, LA at 30 Hz on the common clock) and
     simulation.yaml (the parameters, for the record).
