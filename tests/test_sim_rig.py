@@ -74,7 +74,8 @@ def test_recording_reads_back_with_labels_subject_and_groundtruth(sim_recording)
             assert 0.5 < (d > 0).mean() < 1.0  # floor and walls are in view, with holes
     assert abs(starts[0] - starts[1]) > 1e-3
     gt = rec.groundtruth
-    assert np.allclose(gt.t, np.arange(len(gt.t)) / 30) and len(gt.t) == 37
+    # 30 Hz samples inside the 1.2 s recorded (t < 1.2 s: a sample at its end has no frame)
+    assert np.allclose(gt.t, np.arange(len(gt.t)) / 30) and len(gt.t) == 36
     assert np.allclose(gt.markers, rig.groundtruth_at(gt.t), atol=2e-5)
     # ground truth and depth agree: the frame stored equals the rig's rendering at that time
     d0, l0 = rig.render_mm("k0", rec.frames["k0"][0].t)

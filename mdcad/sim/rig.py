@@ -341,7 +341,8 @@ def simulate(
             done += 1
             if progress is not None:
                 progress(done, total)
-    gt_t = np.arange(int(np.floor(seconds * CAMERA_RATE)) + 1) / CAMERA_RATE
+    # the samples inside the recording, t < seconds (one at t = seconds has no frame to match)
+    gt_t = np.arange(int(np.ceil(seconds * CAMERA_RATE - 1e-9))) / CAMERA_RATE
     writer.set_groundtruth(gt_t, rig.groundtruth_at(gt_t))
     writer.close()
     info = rig.describe()
