@@ -474,12 +474,6 @@ def test_drop_oldest_queue_tells_a_waiting_consumer():
     q.put("x")
     t.join(5.0)
     assert got == ["x"] and q.wait_for_consumer(0.01) is False
-    # a consumer that says it comes soon counts as waiting until it takes an item
-    q.expect_consumer()
-    assert q.wait_for_consumer(0.01) is True
-    q.put("y")
-    assert q.wait_for_consumer(0.01) is False  # an item is there
-    assert q.get(0) == "y" and q.wait_for_consumer(0.01) is False
 
 
 @pytest.mark.parametrize("just_in_time", [True, False])
@@ -517,34 +511,6 @@ def test_fusion_just_in_time_waits_for_the_tracker(just_in_time):
         assert not any(ahead)  # each cloud fused after the previous step ended
     else:
         assert sum(ahead) >= len(ahead) // 2  # fused while the tracker worked on the previous one
-
-
-def test_just_in_time_fuses_the_next_group_while_the_tracker_finishes():
-    """The rest of a tracker step (``finish``) needs no new cloud: just in time, the next group
-    is fused while it runs, and tracked as soon as it is done."""
-    cfg = default_config()
-    cfg.pipeline = PipelineConfig(just_in_time=True)
-    parts = fake_parts()
-    parts.tracker = DeferringTracker(delay=0.005, finish_delay=0.03)
-    fuse_start = {}
-    inner_fuse = parts.fuse
-
-    def fuse(group):
-        fuse_start[group.seq] = time.monotonic()
-        return inner_fuse(group)
-
-    parts.fuse = fuse
-    d = started(cfg, parts=parts)
-    try:
-        time.sleep(1.2)
-    finally:
-        d.stop()
-    done = parts.tracker.finished
-    seqs = sorted(done)
-    assert len(seqs) >= 8
-    later = {a: min((f for f in fuse_start if f > a), default=None) for a in seqs[:-1]}
-    overlapped = [fuse_start[b] < done[a] for a, b in later.items() if b is not None]
-    assert len(overlapped) >= 6 and sum(overlapped) >= len(overlapped) - 1  # fused during finish()
 
 
 class GarbageSource(SyntheticSource):

@@ -69,7 +69,6 @@ class DropOldestQueue:
         self._cond = threading.Condition(threading.Lock())
         self._closed = False
         self._waiting = 0  # consumers blocked in get()
-        self._expected = False  # a consumer said it comes for the next item soon (expect_consumer)
 
     def put(self, item: Any) -> bool:
         """Append ``item``; returns False when an older item had to be dropped for it."""
@@ -95,29 +94,16 @@ class DropOldestQueue:
                 finally:
                     self._waiting -= 1
             item = self._items.popleft() if self._items else None
-            if item is not None:
-                self._expected = False
             self._cond.notify_all()  # wakes wait_for_space
             return item
 
-    def expect_consumer(self) -> None:
-        """The consumer will call :meth:`get` soon (it has only work left that needs no item):
-        :meth:`wait_for_consumer` answers True from now on, until an item is taken."""
-        with self._cond:
-            self._expected = True
-            self._cond.notify_all()
-
-    def _consumer_ready(self) -> bool:
-        return bool((self._waiting or self._expected) and not self._items)
-
     def wait_for_consumer(self, timeout: float) -> bool:
         """Wait up to ``timeout`` s until a consumer is blocked in :meth:`get` on the empty
-        queue, or has said it comes soon (:meth:`expect_consumer`); True when one is (an
-        item put now is taken at once, or as soon as the consumer is done)."""
+        queue; True when one is (an item put now is taken at once)."""
         with self._cond:
-            if not self._consumer_ready() and not self._closed:
+            if not (self._waiting and not self._items) and not self._closed:
                 self._cond.wait(timeout)
-            return self._consumer_ready()
+            return bool(self._waiting and not self._items)
 
     def wait_for_space(self, timeout: float) -> bool:
         """Wait up to ``timeout`` s until the queue is not full; True when it is not."""
@@ -535,9 +521,6 @@ class Pipeline:
         self.last_success["track"] = now
         self.publish_q.put((pose, cloud.host_ts))
         if finish is not None:
-            # the rest of the step needs no new cloud: the next group is fused meanwhile (just
-            # in time), so the serial cycle is fuse + estimate, not fuse + estimate + finish
-            self.track_q.expect_consumer()
             finish()
             self.duration["finish"].add(time.monotonic() - now)
 
