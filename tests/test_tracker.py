@@ -356,6 +356,39 @@ def test_walking_backwards_check_leaves_side_steps_alone():
             assert abs(np.cos(searched[0]) + 1.0) < 1e-9  # facing the way it went: 180 degrees
 
 
+def test_a_re_detected_limb_is_kept_only_when_it_explains_clearly_more():
+    """A search from the uniform prior that lands a few nats better than the tracked limb (a
+    straight arm's twist half a turn round, a squatting leg folded back) is not taken; one that
+    explains REDETECT_GAIN of redetect_points more is."""
+    from mdcad.model.kinematics import LOWER, PARTITIONS, UPPER, torso_frame
+    from mdcad.tracker.tracker import REDETECT_GAIN
+
+    tr = Tracker(cfg(), CAMS, subject=DIMS)
+    x = pose_a()
+    for i in range(2):
+        tr.step(cloud(x, seq=i, t=i / 30))
+    c = tr.config
+    need = REDETECT_GAIN * c.redetect_points * c.alpha**2 / (2 * c.sigma**2)
+    dof = list(PARTITIONS["rarm"])
+    pts = tr._pts
+    idx = np.arange(40)  # 40 points the limb's reach holds and nothing explains: a search is due
+    C = np.full((9, len(pts)), 2.0 * c.alpha**2)
+    head = np.full(len(pts), 2.0 * c.alpha**2)
+    R_t, pelvis = torso_frame(tr.x[None, 0:6])
+    found = tr.x[dof] + [0.0, 0.0, 1.5, 0.0]  # the twist half a turn round
+    assert need > 30.0  # ~7 unexplained points' worth: what the flips gained
+    for extra, kept in ((10.0, False), (0.9 * need, False), (1.5 * need, True)):
+        tr._redetect_wait.clear()
+        tr._init_limb = lambda score, lo, hi, layers, con=None: (np.tile(found, (c.particles, 1)), found)
+        tr._limb_score = lambda name, ctx, R, root, e=extra: (lambda p, k=2: np.array([-500.0, -500.0 + e]))
+        y = tr.x.copy()
+        before = tr.redetections
+        tr._redetect_limb("rarm", y, tr._W.copy(), C, head, np.full(len(pts), c.alpha**2), idx,
+                          tr.particles["rarm"], LOWER[dof], UPPER[dof], R_t[0], pelvis[0])  # fmt: skip
+        assert tr.redetections == before + 1  # searched either way
+        assert np.allclose(y[dof], found) == kept, (extra, need)
+
+
 def test_a_limb_that_jumps_is_refound_by_finish_after_the_pose_is_out():
     """estimate() reports the frame as the filter tracked it (the arm left behind: its points
     are beyond the diffusion's reach); finish() re-detects the arm from the uniform prior, and

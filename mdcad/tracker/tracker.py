@@ -135,6 +135,13 @@ def make_likelihood(config: TrackerConfig, shape: ShapeModel):
         return NumpyLikelihood(shape, params)
 
 
+#: A re-detected limb replaces the tracked one only when it explains, net, this fraction of
+#: ``redetect_points`` more (in nats of eq. 8): a genuinely lost limb gains far more (the
+#: unexplained points that called for the search), while a search that lands a few nats
+#: better (~7 points' worth) flipped tracked limbs: a straight arm's twist by half a turn
+#: frame after frame, a squatting leg folded backwards (`docs/tracking.md`).
+REDETECT_GAIN = 0.5
+
 #: Parts scored in the torso partition besides the torso itself: the upper arms and legs
 #: move rigidly with it at their previous angles and pin down the heading and roll that
 #: the nearly elliptic trunk alone leaves loose; the head (``HEAD``, in the torso's frame)
@@ -440,7 +447,10 @@ class Tracker:
         P2, est2 = self._init_limb(score, lo, hi, cfg.init_layers, _CONSTRAIN.get(name))
         ll = score(np.stack([x[dof], est2]))
         self.redetections += 1
-        if ll[1] > ll[0]:
+        # kept only when it explains, net, at least REDETECT_GAIN of the redetect_points that
+        # call for a search (each unexplained point costs alpha^2 / (2 sigma^2), eq. 8)
+        gain = REDETECT_GAIN * cfg.redetect_points * cfg.alpha**2 / (2.0 * cfg.sigma**2)
+        if ll[1] > ll[0] + gain:
             self._redetect_wait[name] = (0, 0)
             x[dof] = est2
             W[parts] = limb_world_to_part(name, R_t, root, est2[None], self.dims)[0]
