@@ -148,23 +148,23 @@ def test_procedural_motions_need_no_files_and_loop(name, tmp_path, monkeypatch):
     assert abs(abs(m.total_turn()) - 2 * np.pi) < 1e-6  # each turns once per loop
 
 
+def _turned_back(v, yaw):
+    """World vectors ``v`` ``(T, ..., 3)`` in a frame turned by ``yaw`` ``(T,)`` about z."""
+    c, s = (f(yaw).reshape(-1, *[1] * (v.ndim - 2)) for f in (np.cos, np.sin))
+    return np.stack([c * v[..., 0] + s * v[..., 1], -s * v[..., 0] + c * v[..., 1], v[..., 2]], axis=-1)
+
+
 def _rel(m, joint):
     """A joint relative to the pelvis, in the body's heading frame (x forward, y left)."""
-    yaw = heading(m.joints)
-    c, s = np.cos(yaw), np.sin(yaw)
-    d = m.joints[:, SIM_INDEX[joint]] - m.joints[:, SIM_INDEX["pelvis"]]
-    return np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], d[:, 2]], axis=1)
+    return _turned_back(m.joints[:, SIM_INDEX[joint]] - m.joints[:, SIM_INDEX["pelvis"]], heading(m.joints))
 
 
 def test_motions_on_the_spot_do_what_they_are_named():
     squat = load_motion("procedural-squat")
     # feet planted (they turn with the body, on the spot) while the pelvis drops by more than 0.25 m
     yaw = 2 * np.pi * np.arange(squat.frames) / squat.frames  # one turn per loop
-    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
     ankles = squat.joints[:, [SIM_INDEX["rankle"], SIM_INDEX["lankle"]]]
-    turned_back = np.stack([c * ankles[..., 0] + s * ankles[..., 1], -s * ankles[..., 0] + c * ankles[..., 1],
-                            ankles[..., 2]], axis=-1)  # fmt: skip
-    assert np.ptp(turned_back, axis=0).max() < 1e-6
+    assert np.ptp(_turned_back(ankles, yaw), axis=0).max() < 1e-6
     assert np.ptp(squat.joints[:, SIM_INDEX["pelvis"], 2]) > 0.25
     kick = load_motion("procedural-kick")
     fwd = {side: _rel(kick, side + "ankle")[:, 0] for side in "rl"}

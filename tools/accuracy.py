@@ -60,15 +60,10 @@ GROUPS["all"] = [c for g in ("matrix", "motions", "rigs") for c in GROUPS[g]]
 
 def write_rig(out: Path, name: str) -> Path:
     """``out/rig-NAME.yaml``: the Kinect v1 cameras of ``RIGS[name]``."""
-    from mdcad.geometry import KINECT_V1, Camera, look_at
     from mdcad.recording import save_rig
+    from mdcad.sim.rig import camera_at
 
-    cams = []
-    for i, (az, dist, height) in enumerate(RIGS[name]):
-        a = np.deg2rad(az)
-        eye = np.array([dist * np.cos(a), dist * np.sin(a), height])
-        cams.append(Camera(name=f"k{i}", depth_scale=0.001, T_world_camera=look_at(eye, (0.0, 0.0, 0.9)),
-                           **KINECT_V1))  # fmt: skip
+    cams = [camera_at(f"k{i}", np.deg2rad(az), dist, h) for i, (az, dist, h) in enumerate(RIGS[name])]
     path = out / f"rig-{name}.yaml"
     save_rig(path, cams)
     return path

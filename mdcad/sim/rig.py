@@ -36,7 +36,7 @@ from mdcad.sim.motion import Motion, load_motion
 from mdcad.sim.render import Rays, Room, render_surface, room_depth
 from mdcad.sim.skeleton import TRACKER_JOINT_ORDER
 
-__all__ = ["SimulatedRig", "rig_cameras", "simulate", "CAMERA_RATE"]
+__all__ = ["SimulatedRig", "rig_cameras", "camera_at", "simulate", "CAMERA_RATE"]
 
 log = logging.getLogger("mdcad.sim")
 
@@ -50,13 +50,16 @@ def rig_cameras(n: int = 2) -> tuple[list[Camera], Room]:
     """``n`` Kinect v1 cameras ``k0..k{n-1}`` around the room centre, and the room."""
     if not isinstance(n, (int, np.integer)) or isinstance(n, bool) or not 1 <= n <= 16:
         raise ConfigError(None, "cameras", f"expected 1..16 simulated cameras, got {n!r}")
-    cams = []
-    for i in range(n):
-        a = np.deg2rad(225.0) + 2 * np.pi * i / n
-        eye = np.array([CAMERA_DISTANCE * np.cos(a), CAMERA_DISTANCE * np.sin(a), CAMERA_HEIGHT])
-        cams.append(Camera(name=f"k{i}", depth_scale=0.001, T_world_camera=look_at(eye, CAMERA_TARGET),
-                           **KINECT_V1))  # fmt: skip
+    cams = [camera_at(f"k{i}", np.deg2rad(225.0) + 2 * np.pi * i / n, CAMERA_DISTANCE, CAMERA_HEIGHT)
+            for i in range(n)]  # fmt: skip
     return cams, room_for(cams)
+
+
+def camera_at(name: str, azimuth: float, distance: float, height: float) -> Camera:
+    """A Kinect v1 camera ``distance`` m from the room's vertical axis at ``azimuth`` (rad,
+    from world x towards y) and ``height`` m above the floor, aimed at ``CAMERA_TARGET``."""
+    eye = np.array([distance * np.cos(azimuth), distance * np.sin(azimuth), height])
+    return Camera(name=name, depth_scale=0.001, T_world_camera=look_at(eye, CAMERA_TARGET), **KINECT_V1)
 
 
 def room_for(cameras: list[Camera]) -> Room:

@@ -97,6 +97,14 @@ STRAIGHT_KNEE = 0.35
 #: The knee DOF of the state vector (``DOF_NAMES``: r_knee, l_knee).
 _KNEES = [DOF_NAMES.index("r_knee"), DOF_NAMES.index("l_knee")]
 
+#: Pelvis travel within one second that lets a backwards-facing track be searched again,
+#: when its direction is within ~37 degrees of straight behind the track's heading (cosine
+#: below this): a side step, or a sideways sway while running, is not walking backwards.
+BACKWARDS_COS = -0.8
+WALK_WINDOW_M = 0.30
+#: Frames over which the height of an unknown subject is estimated.
+HEIGHT_FRAMES = 15
+
 
 def _straight_legs(x: np.ndarray) -> bool:
     """Both knees of pose ``x`` bent less than ``STRAIGHT_KNEE``."""
@@ -106,13 +114,6 @@ def _straight_legs(x: np.ndarray) -> bool:
 def _turned_round(a: np.ndarray, b: np.ndarray) -> bool:
     """Poses ``a`` and ``b`` face more than 90 degrees apart."""
     return abs((a[3] - b[3] + np.pi) % (2 * np.pi) - np.pi) > np.pi / 2
-#: Pelvis travel within one second that lets a backwards-facing track be searched again,
-#: when its direction is within ~37 degrees of straight behind the track's heading (cosine
-#: below this): a side step, or a sideways sway while running, is not walking backwards.
-BACKWARDS_COS = -0.8
-WALK_WINDOW_M = 0.30
-#: Frames over which the height of an unknown subject is estimated.
-HEIGHT_FRAMES = 15
 
 
 def make_likelihood(config: TrackerConfig, shape: ShapeModel):
