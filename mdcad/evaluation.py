@@ -3,6 +3,12 @@
 For every ground-truth sample (time t, markers RW, LW, RA, LA) the pose with the
 nearest capture time is looked up. A sample with no pose within ``max_dt`` (20 ms), a
 pose flagged ``lost``, or a missing marker counts as an error >= 0.20 m ("lost"). The
+pose is compared with the markers where they were at the pose's own time ``t``, linearly
+interpolated between the samples (``truth_at="pose"``): the cameras of a rig do not run on
+the ground truth's sample clock (the simulator samples it at k / 30 s, its free-running
+cameras some milliseconds later), and comparing a pose with the nearest sample instead
+(``truth_at="sample"``, the earlier rule) charges the tracker with up to half a sample
+period of motion that no estimate could remove (up to 1.9 cm for a wrist at 1.1 m/s). The
 table gives, per marker and on average, the percentage of samples with error < 0.10,
 < 0.15, < 0.20 and >= 0.20 m, and the mean error. ``mean`` averages the samples that
 have a (not lost) pose; ``mean_all`` counts every lost sample as 0.20 m instead, so a
@@ -22,7 +28,8 @@ from mdcad.errors import RecordingError
 from mdcad.model.kinematics import MARKERS
 from mdcad.recording import GroundTruth
 
-__all__ = ["load_poses", "evaluate", "Evaluation", "format_table", "plot_errors", "THRESHOLDS"]
+__all__ = ["load_poses", "evaluate", "truth_at_times", "TRUTH_AT", "Evaluation", "format_table",
+           "plot_errors", "THRESHOLDS"]
 
 THRESHOLDS = (0.10, 0.15, 0.20)
 
@@ -83,8 +90,35 @@ def _row(e: np.ndarray) -> dict:
     return row
 
 
-def evaluate(gt: GroundTruth, poses: list[dict], max_dt: float = 0.020) -> Evaluation:
-    """Match poses to ground-truth samples by capture time and compute marker errors."""
+TRUTH_AT = ("pose", "sample")
+
+
+def truth_at_times(gt: GroundTruth, times: np.ndarray) -> np.ndarray:
+    """The markers ``(len(times), 4, 3)`` linearly interpolated at ``times`` between the
+    two samples around each (the first or last sample outside the samples' span). A marker
+    unknown (NaN) at either sample is unknown in between."""
+    times = np.asarray(times, dtype=np.float64)
+    st = np.asarray(gt.t, dtype=np.float64)
+    if len(st) == 1:
+        return np.repeat(gt.markers[:1], len(times), axis=0)
+    hi = np.clip(np.searchsorted(st, times), 1, len(st) - 1)
+    lo = hi - 1
+    w = np.clip((times - st[lo]) / np.maximum(st[hi] - st[lo], 1e-12), 0.0, 1.0)[:, None, None]
+    a, b = gt.markers[lo], gt.markers[hi]
+    out = a + w * (b - a)
+    # exactly on a sample: that sample alone (its neighbour may be unknown)
+    out = np.where(w == 0.0, a, np.where(w == 1.0, b, out))
+    return out
+
+
+def evaluate(gt: GroundTruth, poses: list[dict], max_dt: float = 0.020, truth_at: str = "pose") -> Evaluation:
+    """Match poses to ground-truth samples by capture time and compute marker errors.
+
+    ``truth_at``: ``"pose"`` compares each matched pose with the markers interpolated at
+    the pose's time (:func:`truth_at_times`); ``"sample"`` with the matched sample's own
+    markers."""
+    if truth_at not in TRUTH_AT:
+        raise ValueError(f"truth_at must be one of {TRUTH_AT}, got {truth_at!r}")
     pt = np.array([float(p["t"]) for p in poses]) if poses else np.zeros(0)
     order = np.argsort(pt, kind="stable")
     pt = pt[order]
@@ -101,9 +135,10 @@ def evaluate(gt: GroundTruth, poses: list[dict], max_dt: float = 0.020) -> Evalu
         if pose.get("lost", False):
             continue
         markers = pose.get("markers") or {}
+        at = gt.markers[i] if truth_at == "sample" else truth_at_times(gt, pt[c:c + 1])[0]
         for j, name in enumerate(MARKERS):
             v = markers.get(name)
-            truth = gt.markers[i, j]
+            truth = at[j]
             if v is None or len(v) != 3 or not np.all(np.isfinite(truth)):
                 continue
             errors[i, j] = float(np.linalg.norm(np.asarray(v, dtype=np.float64) - truth))

@@ -56,3 +56,49 @@ def test_bad_pose_files_are_named(tmp_path):
         load_poses(p)
     with pytest.raises(RecordingError, match="cannot read"):
         load_poses(tmp_path / "absent.jsonl")
+
+
+def _moving_truth(n=10, speed=1.2):
+    """Ground truth at k / 30 s of markers moving along x at ``speed`` m/s (marker j offset
+    by j metres in y)."""
+    t = np.arange(n) / 30
+    markers = np.zeros((n, 4, 3))
+    markers[:, :, 0] = speed * t[:, None]
+    markers[:, :, 1] = np.arange(4)
+    return GroundTruth(t=t, markers=markers)
+
+
+def at_time(t, speed=1.2):
+    m = np.zeros((4, 3))
+    m[:, 0] = speed * t
+    m[:, 1] = np.arange(4)
+    return m
+
+
+def test_pose_is_compared_with_the_truth_at_its_own_time():
+    gt = _moving_truth()
+    lag = 0.012  # a camera 12 ms after the ground truth's sample clock
+    poses = [pose(t + lag, at_time(t + lag)) for t in gt.t[:-1]]  # the last would be past the truth
+    ev = evaluate(gt, poses)
+    assert np.isnan(ev.errors[-1]).all()  # no pose for the last sample (lost)
+    assert np.allclose(ev.errors[:-1], 0.0, atol=1e-12)
+    # the nearest-sample rule charges each pose with the 12 ms of motion: 1.2 m/s x 12 ms
+    ev = evaluate(gt, poses, truth_at="sample")
+    assert np.allclose(ev.errors[:-1], 1.2 * lag)
+    # a pose right on the truth but stamped 12 ms early is 14.4 mm off, not 0
+    early = [pose(t, at_time(t + lag)) for t in gt.t]
+    assert np.allclose(evaluate(gt, early).errors, 1.2 * lag)
+
+
+def test_truth_between_samples_and_unknown_markers():
+    from mdcad.evaluation import truth_at_times
+
+    gt = _moving_truth(4)
+    gt.markers[2, 1] = np.nan  # marker LW unknown at sample 2
+    got = truth_at_times(gt, np.array([1 / 60, 1 / 30, 2.5 / 30, -1.0, 9.0]))
+    assert np.allclose(got[0, :, 0], 1.2 / 60)  # half way between samples 0 and 1
+    assert np.allclose(got[1], gt.markers[1])  # on sample 1: that sample, its unknown neighbour aside
+    assert np.isnan(got[2, 1]).all() and np.isfinite(got[2, [0, 2, 3]]).all()  # beside the unknown one
+    assert np.allclose(got[3], gt.markers[0]) and np.allclose(got[4], gt.markers[3])  # outside: the ends
+    with pytest.raises(ValueError, match="truth_at"):
+        evaluate(gt, [], truth_at="nearest")

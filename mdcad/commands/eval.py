@@ -1,4 +1,4 @@
-"""``mdcad eval REC poses.jsonl [--json FILE] [--plot FILE.png]``: the paper's Table I."""
+"""``mdcad eval REC poses.jsonl [--json FILE] [--plot FILE.png] [--truth-at pose|sample]``: Table I."""
 
 from __future__ import annotations
 
@@ -14,6 +14,9 @@ def add_arguments(p):
     p.add_argument("--json", metavar="FILE", help="also write the table as JSON")
     p.add_argument("--plot", metavar="FILE.png", help="plot the error over time per marker (Fig. 12)")
     p.add_argument("--max-dt", type=float, default=0.020, help="pose-to-ground-truth time tolerance (s)")
+    p.add_argument("--truth-at", choices=("pose", "sample"), default="pose",
+                   help="compare a pose with the markers interpolated at its own time (default) or with "
+                        "the nearest ground-truth sample's markers (the rule before 2026-12-15)")
 
 
 def run(args) -> int:
@@ -26,7 +29,7 @@ def run(args) -> int:
         raise RecordingError(str(rec_path), "no groundtruth.csv: nothing to evaluate against")
     gt = read_groundtruth(gt_file)
     poses = load_poses(args.poses)
-    ev = evaluate(gt, poses, max_dt=args.max_dt)
+    ev = evaluate(gt, poses, max_dt=args.max_dt, truth_at=args.truth_at)
     table = ev.table()
     print(format_table(table))
     if args.json:
