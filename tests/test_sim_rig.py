@@ -163,3 +163,43 @@ def test_a_rig_file_is_simulated_as_it_is_laid_out(tmp_path, capsys):
         SimulatedRig(cameras=[cam("pit", [3.0, 0.0, -0.2])])
     with pytest.raises(ConfigError, match="unique"):
         SimulatedRig(cameras=[cams[0], cams[0]])
+
+
+def _angle_deg(R: np.ndarray) -> float:
+    return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))))
+
+
+def test_perturbed_pose_is_off_by_exactly_the_error():
+    from mdcad.sim.rig import perturbed_pose
+
+    T = rig_cameras(2)[0][1].T_world_camera
+    for seed in range(5):
+        P = perturbed_pose(T, 1.5, 0.03, np.random.default_rng(seed))
+        assert _angle_deg(P[:3, :3] @ T[:3, :3].T) == pytest.approx(1.5, abs=1e-6)
+        assert np.linalg.norm(P[:3, 3] - T[:3, 3]) == pytest.approx(0.03, abs=1e-12)
+        assert np.allclose(P[:3, :3] @ P[:3, :3].T, np.eye(3), atol=1e-12) and np.allclose(P[3], [0, 0, 0, 1])
+    assert np.allclose(perturbed_pose(T, 0.0, 0.0, np.random.default_rng(0)), T)
+
+
+def test_simulated_calibration_error_is_in_rig_yaml_not_in_the_frames(tmp_path, capsys):
+    """--calibration-error: rig.yaml holds the reference camera as it is and the other off by
+    the error; the frames (and so the fused clouds) come from the true poses."""
+    import yaml
+
+    exact, off = tmp_path / "exact", tmp_path / "off"
+    for out, extra in ((exact, []), (off, ["--calibration-error", "2,0.05"])):
+        assert main(["simulate", str(out), "--seconds", "0.2", "--seed", "4", "--quiet", *extra]) == 0
+    a, b = load_rig(exact / "rig.yaml"), load_rig(off / "rig.yaml")
+    assert np.allclose(a[0].T_world_camera, b[0].T_world_camera)
+    R = b[1].T_world_camera[:3, :3] @ a[1].T_world_camera[:3, :3].T
+    assert _angle_deg(R) == pytest.approx(2.0, abs=1e-4)
+    moved = b[1].T_world_camera[:3, 3] - a[1].T_world_camera[:3, 3]
+    assert np.linalg.norm(moved) == pytest.approx(0.05, abs=1e-6)
+    info = yaml.safe_load((off / "simulation.yaml").read_text())["calibration_error"]
+    assert info["degrees"] == 2.0 and np.allclose(info["true_T_world_camera"]["k1"], a[1].T_world_camera)
+    ra, rb = Recording(exact), Recording(off)
+    assert np.array_equal(ra.read_depth("k1", 0), rb.read_depth("k1", 0))  # rendered from the true pose
+    for bad in ("1", "x,0.01", "45,0"):
+        assert main(["simulate", str(tmp_path / f"bad{bad}"), "--seconds", "0.2", "--quiet",
+                     "--calibration-error", bad]) == 78  # fmt: skip
+        assert "calibration" in capsys.readouterr().err

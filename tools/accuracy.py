@@ -2,13 +2,15 @@
 """Accuracy matrix of docs/accuracy.md: simulate, track and evaluate (Table I) per case.
 
     python3 tools/accuracy.py --out work/accuracy [--seeds 201,202,203] [--particles 2000]
-        [--cases matrix|motions|rigs|all|circle2,circle1,...] [--jobs 1]
+        [--cases matrix|motions|rigs|calibration|all|circle2,circle1,...] [--jobs 1]
 
 Each case is a simulated recording (``mdcad simulate``), tracked with ``mdcad track`` and
 scored with ``mdcad eval``: ``matrix`` (the default) the motion-capture clips of
 ../shared/data/mocap on the default rig; ``motions`` the built-in motions on the spot that
 no clip shows (6 s each); ``rigs`` the 360-degree walk on other camera layouts (written as
-``rig-*.yaml`` into the output folder and simulated with ``mdcad simulate --rig``). Prints a
+``rig-*.yaml`` into the output folder and simulated with ``mdcad simulate --rig``);
+``calibration`` the walk on the default rig with the second camera's rig.yaml entry off by
+``CALIBRATION``'s error (``mdcad simulate --calibration-error``). Prints a
 table of mean and spread over the seeds and writes ``summary.json``. The seeds are not the
 ones the tracker was developed on.
 """
@@ -39,6 +41,12 @@ RIGS = {
     "uneven3": [(0, 2.6, 1.0), (100, 3.3, 1.8), (220, 2.9, 2.4)],
 }
 
+#: Calibration errors (degrees, metres) of the second camera in rig.yaml (the frames are
+#: rendered from its true pose): what a good board calibration leaves (`docs/calibration.md`:
+#: 0.1-0.35 degrees, 4-29 mm) up to a camera knocked out of place.
+CALIBRATION = {"calib-0.25": (0.25, 0.005), "calib-0.5": (0.5, 0.01), "calib-1": (1.0, 0.02),
+               "calib-2": (2.0, 0.04)}  # fmt: skip
+
 CASES = {
     # name: (motion, rig layout or None, seconds or None, track args)
     "circle2": ("circle-walk", None, None, []),
@@ -49,13 +57,15 @@ CASES = {
     "raise2": ("raise-hands", None, None, []),
     **{m: (f"procedural-{m}", None, 6.0, []) for m in ("kick", "squat", "bow", "punch", "jacks")},
     **{f"rig-{r}": ("circle-walk", r, None, []) for r in RIGS},
+    **{c: ("circle-walk", None, None, []) for c in CALIBRATION},
 }
 GROUPS = {
     "matrix": ["circle2", "circle2-nosubject", "circle1", "circle1-k1", "wave2", "raise2"],
     "motions": ["kick", "squat", "bow", "punch", "jacks"],
     "rigs": [f"rig-{r}" for r in RIGS],
+    "calibration": list(CALIBRATION),
 }
-GROUPS["all"] = [c for g in ("matrix", "motions", "rigs") for c in GROUPS[g]]
+GROUPS["all"] = [c for g in ("matrix", "motions", "rigs", "calibration") for c in GROUPS[g]]
 
 
 def write_rig(out: Path, name: str) -> Path:
@@ -79,8 +89,12 @@ def sh(cmd: list[str]) -> str:
 def run_case(out: Path, case: str, seed: int, particles: int) -> dict:
     motion, rig, seconds, extra = CASES[case]
     rec = out / (f"{motion}_{seed}" if rig is None else f"{motion}-rig-{rig}_{seed}")
+    if case in CALIBRATION:
+        rec = out / f"{motion}-{case}_{seed}"
     if not (rec / "groundtruth.csv").is_file():
         sim = ["--rig", str(write_rig(out, rig))] if rig is not None else []
+        if case in CALIBRATION:
+            sim += ["--calibration-error", ",".join(str(v) for v in CALIBRATION[case])]
         if seconds is not None:
             sim += ["--seconds", str(seconds)]
         sh([sys.executable, "-m", "mdcad", "simulate", str(rec), "--motion", motion, "--seed", str(seed),
@@ -103,7 +117,8 @@ def main() -> int:
     ap.add_argument("--out", default="work/accuracy")
     ap.add_argument("--seeds", default="201,202,203")
     ap.add_argument("--particles", type=int, default=2000)
-    ap.add_argument("--cases", default="matrix", help="case names or groups (matrix, motions, rigs, all)")
+    ap.add_argument("--cases", default="matrix",
+                    help="case names or groups (matrix, motions, rigs, calibration, all)")
     ap.add_argument("--jobs", type=int, default=1, help="cases run in parallel")
     args = ap.parse_args()
     out = Path(args.out)

@@ -1,4 +1,5 @@
-"""``mdcad simulate OUT [--motion NAME|FILE.bvh] [--cameras N | --rig RIG.yaml] [--seconds S] [--seed N]``.
+"""``mdcad simulate OUT [--motion NAME|FILE.bvh] [--cameras N | --rig RIG.yaml] [--seconds S] [--seed N]
+[--calibration-error DEG,M]``.
 
 Writes a simulated multi-Kinect recording (format v1 with labels, subject.yaml and
 groundtruth.csv); see ``docs/simulator.md``.
@@ -29,6 +30,10 @@ def add_arguments(p):
     p.add_argument(
         "--seed", type=int, default=0, help="seed of body proportions, timing and noise (default 0)"
     )
+    p.add_argument("--calibration-error", default=None, metavar="DEG,M",
+                   help="write rig.yaml as a calibration this far off would (every camera but the first "
+                        "turned by DEG degrees and moved by M metres in random directions); the frames "
+                        "are rendered from the true poses")
     p.add_argument("--quiet", action="store_true", help="no progress line")
 
 
@@ -50,8 +55,16 @@ def run(args) -> int:
     if args.rig is not None and args.cameras is not None:
         raise ConfigError(None, "--rig", "give either --rig or --cameras, not both")
     cameras = args.rig if args.rig is not None else (2 if args.cameras is None else args.cameras)
+    error = None
+    if args.calibration_error is not None:
+        try:
+            deg, metres = (float(v) for v in args.calibration_error.split(","))
+        except ValueError:
+            raise ConfigError(None, "--calibration-error",
+                              f"expected DEG,M (e.g. 0.5,0.01), got {args.calibration_error!r}") from None
+        error = (deg, metres)
     simulate(out, motion=args.motion, cameras=cameras, seconds=args.seconds, seed=args.seed,
-             progress=progress)  # fmt: skip
+             progress=progress, calibration_error=error)  # fmt: skip
     if show:
         print(file=sys.stderr)
     print(f"wrote {out} in {time.perf_counter() - t0:.1f} s")

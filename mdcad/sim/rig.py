@@ -17,6 +17,7 @@ is sampled at 30 Hz on the common clock.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import threading
 import time
@@ -60,6 +61,23 @@ def camera_at(name: str, azimuth: float, distance: float, height: float) -> Came
     from world x towards y) and ``height`` m above the floor, aimed at ``CAMERA_TARGET``."""
     eye = np.array([distance * np.cos(azimuth), distance * np.sin(azimuth), height])
     return Camera(name=name, depth_scale=0.001, T_world_camera=look_at(eye, CAMERA_TARGET), **KINECT_V1)
+
+
+def perturbed_pose(T_world_camera: np.ndarray, degrees: float, metres: float,
+                   rng: np.random.Generator) -> np.ndarray:
+    """``T_world_camera`` as a calibration that is off by ``degrees`` and ``metres`` would give
+    it: turned by exactly ``degrees`` about an axis through the camera centre in a random
+    direction, and moved by exactly ``metres`` in another random direction (``rng``)."""
+    T = np.array(T_world_camera, dtype=np.float64)
+    axis, shift = rng.normal(size=3), rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    shift /= np.linalg.norm(shift)
+    th = np.deg2rad(degrees)
+    K = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+    R = np.eye(3) + np.sin(th) * K + (1.0 - np.cos(th)) * (K @ K)  # Rodrigues
+    T[:3, :3] = R @ T[:3, :3]
+    T[:3, 3] = T[:3, 3] + metres * shift
+    return T
 
 
 def room_for(cameras: list[Camera]) -> Room:
@@ -312,6 +330,7 @@ def simulate(
     seconds: float | None = None,
     seed: int = 0,
     progress: Callable[[int, int], None] | None = None,
+    calibration_error: tuple[float, float] | None = None,
 ) -> Path:
     """Write a simulated recording (format v1) to ``out`` and return its path.
 
@@ -321,14 +340,33 @@ def simulate(
     PNGs (uint16 mm) with label PNGs (1 = person), subject.yaml (true joint-centre
     dimensions), groundtruth.csv (RW, LW, RA, LA at 30 Hz on the common clock) and
     simulation.yaml (the parameters, for the record).
+
+    ``calibration_error``: ``(degrees, metres)``: rig.yaml then holds every camera but the
+    first (the reference) as a calibration that far off would (:func:`perturbed_pose`, seeded
+    by ``seed``), while the frames are rendered from the true poses, which simulation.yaml
+    records; the tracker then fuses clouds that do not quite meet, as on a real rig.
     """
     rig = SimulatedRig(cameras=cameras, motion=motion, seed=seed)
+    written = rig.cameras
+    error = None
+    if calibration_error is not None:
+        deg, metres = calibration_error
+        if not (0.0 <= deg <= 30.0 and 0.0 <= metres <= 1.0):
+            raise ConfigError(None, "calibration_error",
+                              f"expected 0-30 degrees and 0-1 m, got {deg!r} degrees, {metres!r} m")
+        rng = np.random.default_rng((seed, 7))
+        written = [rig.cameras[0]] + [
+            dataclasses.replace(c, T_world_camera=perturbed_pose(c.T_world_camera, deg, metres, rng))
+            for c in rig.cameras[1:]
+        ]
+        true = {c.name: np.round(c.T_world_camera, 9).tolist() for c in rig.cameras[1:]}
+        error = {"degrees": float(deg), "metres": float(metres), "true_T_world_camera": true}
     if seconds is None:
         seconds = rig.motion.period
     if isinstance(seconds, bool) or not isinstance(seconds, (int, float)) or not 0 < seconds <= 24 * 3600:
         raise ConfigError(None, "seconds", f"expected a positive duration in seconds, got {seconds!r}")
     out = Path(out)
-    writer = RecordingWriter(out, rig.cameras, subject=rig.subject)
+    writer = RecordingWriter(out, written, subject=rig.subject)
     times = {}
     for c in rig.cameras:
         n = int(np.ceil(seconds * rig.rate_hz)) + 2
@@ -350,6 +388,8 @@ def simulate(
     writer.close()
     info = rig.describe()
     info["seconds"] = float(seconds)
+    if error is not None:
+        info["calibration_error"] = error
     (out / "simulation.yaml").write_text(yaml.safe_dump(info, sort_keys=False))
     log.info("simulated %d frames of %d cameras in %.1f s -> %s", total, len(rig.cameras),
              time.perf_counter() - t0, out)  # fmt: skip
