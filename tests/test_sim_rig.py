@@ -199,7 +199,8 @@ def test_simulated_calibration_error_is_in_rig_yaml_not_in_the_frames(tmp_path, 
     assert info["degrees"] == 2.0 and np.allclose(info["true_T_world_camera"]["k1"], a[1].T_world_camera)
     ra, rb = Recording(exact), Recording(off)
     assert np.array_equal(ra.read_depth("k1", 0), rb.read_depth("k1", 0))  # rendered from the true pose
-    for bad in ("1", "x,0.01", "45,0"):
-        assert main(["simulate", str(tmp_path / f"bad{bad}"), "--seconds", "0.2", "--quiet",
-                     "--calibration-error", bad]) == 78  # fmt: skip
-        assert "calibration" in capsys.readouterr().err
+    for bad, cams in (("1", "2"), ("x,0.01", "2"), ("45,0", "2"), ("1,0.01", "1")):
+        assert main(["simulate", str(tmp_path / f"bad{bad}{cams}"), "--seconds", "0.2", "--quiet",
+                     "--cameras", cams, "--calibration-error", bad]) == 78  # fmt: skip
+        err = capsys.readouterr().err
+        assert "calibration" in err and ("two or more" in err or cams == "2")

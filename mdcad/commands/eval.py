@@ -16,7 +16,7 @@ def add_arguments(p):
     p.add_argument("--max-dt", type=float, default=0.020, help="pose-to-ground-truth time tolerance (s)")
     p.add_argument("--truth-at", choices=("pose", "sample"), default="pose",
                    help="compare a pose with the markers interpolated at its own time (default) or with "
-                        "the nearest ground-truth sample's markers (the rule before 2026-12-15)")
+                        "the nearest ground-truth sample's markers (the earlier rule)")
 
 
 def run(args) -> int:

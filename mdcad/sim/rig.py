@@ -354,6 +354,9 @@ def simulate(
         if not (0.0 <= deg <= 30.0 and 0.0 <= metres <= 1.0):
             raise ConfigError(None, "calibration_error",
                               f"expected 0-30 degrees and 0-1 m, got {deg!r} degrees, {metres!r} m")
+        if len(rig.cameras) < 2:
+            raise ConfigError(None, "calibration_error", "needs two or more cameras (the first is the "
+                              "reference that defines the world frame)")
         rng = np.random.default_rng((seed, 7))
         written = [rig.cameras[0]] + [
             dataclasses.replace(c, T_world_camera=perturbed_pose(c.T_world_camera, deg, metres, rng))
