@@ -101,7 +101,7 @@ class ShapeModel:
         """Shape parameters for a subject: lengths from ``dims``, radii scaled with height."""
         s = dims.scale
         w = dims.shoulder_width
-        z0 = -0.07 * s
+        z0 = -0.10 * s  # the trunk reaches 10 cm below the hip joint centres (1.75 m subject)
         top = dims.torso + 0.05 * s
         lt = top - z0
         # trunk depth 0.23 m at 1.75 m (0.13 H: an adult's chest ~0.14 H, waist ~0.12 H deep);
