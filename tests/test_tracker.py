@@ -411,3 +411,67 @@ def test_a_limb_that_jumps_is_refound_by_finish_after_the_pose_is_out():
     tr.finish()  # nothing left to do
     assert tr.redetections == before + 1
     assert marker_error(tr.step(cloud(y, seq=5, t=5 / 30)), y).max() < 0.1
+
+
+def _ankles_lateral(x):
+    """Right and left ankle across the torso's mid-plane (m, + = the subject's left)."""
+    from mdcad.model.kinematics import JOINT_INDEX, torso_frame
+
+    R, p = torso_frame(x[None, 0:6])
+    j = forward_kinematics(x, DIMS).joints[0][[JOINT_INDEX["rankle"], JOINT_INDEX["lankle"]]]
+    return (j - p[0]) @ R[0][:, 1]
+
+
+def _crossed(x):
+    """``x`` with each leg swung across the mid-plane (the right ankle ~0.15 m on the left)."""
+    y = x.copy()
+    for abd in np.linspace(-0.6, 0.6, 25):
+        y[15], y[19] = abd, abd  # r_hip_abd, l_hip_abd
+        lat = _ankles_lateral(y)
+        if lat[0] - lat[1] > 0.15:
+            return y
+    raise AssertionError("no crossing abduction found")
+
+
+def test_crossed_legs_are_searched_again_on_their_own_sides():
+    """A track whose legs swapped sides (each leg on the other's points) is searched again
+    leg by leg on the leg's own half of the body after CROSSED_FRAMES frames and uncrossed;
+    a track whose legs are apart is left alone."""
+    from mdcad.tracker.tracker import CROSSED_FRAMES
+
+    x = rest_pose((0.2, -0.1, STAND_Z), yaw=0.7)
+    x[14], x[18] = 0.25, -0.15  # a stride: the legs apart front to back
+    tr = Tracker(cfg(), CAMS, subject=DIMS)
+    for i in range(2):
+        tr.step(cloud(x, seq=i, t=i / 30))
+    for _ in range(2 * CROSSED_FRAMES):  # legs apart: nothing to do
+        tr._check_crossed_legs(tr._pts)
+    assert tr.uncrossings == 0
+    y = _crossed(tr.x)
+    tr.x, tr._W = y, forward_kinematics(y, DIMS).world_to_part()[0]
+    for _ in range(CROSSED_FRAMES - 1):
+        tr._check_crossed_legs(tr._pts)
+    assert tr.uncrossings == 0  # not yet: a crossing must last CROSSED_FRAMES frames
+    tr._check_crossed_legs(tr._pts)
+    assert tr.uncrossings == 1
+    lat = _ankles_lateral(tr.x)
+    assert lat[0] < lat[1]  # the right ankle back on the right
+    err = marker_error(tr._output(cloud(x), tr._pts, lost=False, score=1.0), x)
+    assert err.max() < 0.10, err
+
+
+def test_legs_that_really_cross_stay_crossed():
+    """When the cloud shows crossed legs, the search on each leg's own side explains it worse
+    and the crossed pair is kept."""
+    from mdcad.tracker.tracker import CROSSED_FRAMES
+
+    x = _crossed(rest_pose((0.2, -0.1, STAND_Z), yaw=0.7))
+    tr = Tracker(cfg(), CAMS, subject=DIMS)
+    tr.step(cloud(x))
+    tr.x, tr._W = x.copy(), forward_kinematics(x, DIMS).world_to_part()[0]
+    tr._pts = np.asarray(cloud(x).points)
+    tr.lik.set_points(tr._pts)
+    for _ in range(CROSSED_FRAMES):
+        tr._check_crossed_legs(tr._pts)
+    assert tr.uncrossings == 0
+    assert np.allclose(tr.x, x)

@@ -104,6 +104,14 @@ BACKWARDS_COS = -0.8
 WALK_WINDOW_M = 0.30
 #: Frames over which the height of an unknown subject is estimated.
 HEIGHT_FRAMES = 15
+#: Crossed legs: the right ankle this far (m) on the left of the left ankle (across the
+#: torso's mid-plane) for CROSSED_FRAMES frames in a row calls for both legs to be searched
+#: again on their own halves of the body (as in initialisation); the uncrossed pair is kept
+#: unless it explains the cloud worse by more than CROSSED_COST_MARGIN (a fraction of the cost).
+CROSSED_M = 0.08
+CROSSED_FRAMES = 3
+CROSSED_COST_MARGIN = 0.01
+_ANKLES = [JOINT_INDEX["rankle"], JOINT_INDEX["lankle"]]
 
 
 def _straight_legs(x: np.ndarray) -> bool:
@@ -200,6 +208,8 @@ class Tracker:
         self._dt_scale = 1.0
         self._rival: dict | None = None
         self._redetect_wait: dict[str, tuple[int, int]] = {}  # limb -> (next frame, backoff)
+        self._crossed = 0  # frames in a row with the legs crossed
+        self.uncrossings = 0
         self._unfinished: tuple | None = None  # what finish() needs of the last estimate()
         self.timing: dict[str, float] = defaultdict(float)  # accumulated seconds per stage
         self._sig = {k: np.asarray(v, dtype=np.float64) for k, v in self.config.sigmas.items()}
@@ -647,6 +657,7 @@ class Tracker:
             inits = self.initialisations
             if cfg.redetect_points > 0:
                 self._redetect_limbs(pts)
+            self._check_crossed_legs(pts)
             self._check_walking_backwards(pts, t)
             if self.initialisations == inits:
                 self._update_velocity(before, dt)
@@ -757,6 +768,47 @@ class Tracker:
             self.heading_switches += 1
         if rival["frames"] >= cfg.verify_frames:
             self._rival = None
+
+    def _check_crossed_legs(self, pts: np.ndarray) -> None:
+        """Uncross a track whose legs have swapped sides. Seen from one side, each leg fits
+        the other's points about as well as its own, and a pair that crossed (in an
+        initialisation facing the other way, or a leg that followed the other through a
+        stride) holds: neither leg alone can leave the other's points. When the right ankle
+        has been ``CROSSED_M`` or more on the left of the left ankle for ``CROSSED_FRAMES``
+        frames, both legs are searched again, each on its own half of the body (as in
+        :meth:`initialise`), and the pair kept unless its fit is worse by more than
+        ``CROSSED_COST_MARGIN``."""
+        x = self.x
+        R_t, pelvis = torso_frame(x[None, 0:6])
+        ankles = forward_kinematics(x, self.dims).joints[0][_ANKLES]
+        lateral = (ankles - pelvis[0]) @ R_t[0][:, 1]  # the torso's y axis points to the subject's left
+        self._crossed = self._crossed + 1 if lateral[0] - lateral[1] >= CROSSED_M else 0
+        if self._crossed < CROSSED_FRAMES:
+            return
+        self._crossed = 0
+        cfg = self.config
+        W = self._W.copy()
+        C = self._costs(W=W)
+        before = float(C.min(axis=0).sum())
+        head = self._head_cost(pts, x)
+        x2, found = x.copy(), {}
+        for name in ("rleg", "lleg"):
+            dof = list(PARTITIONS[name])
+            base, root, wide = self._limb_reach(name, pts, C, head, R_t, pelvis)
+            idx = self._own_side(name, pts, wide, R_t[0], pelvis[0])
+            score = self._limb_score(name, self._prepare(idx, base[idx]), R_t[0], root)
+            P, est = self._init_limb(score, LOWER[dof], UPPER[dof], cfg.init_layers)
+            x2[dof] = est
+            W[list(PARTITION_PARTS[name])] = limb_world_to_part(name, R_t[0], root, est[None], self.dims)[0]
+            C = self._costs(W=W)
+            found[name] = P
+        after = float(C.min(axis=0).sum())
+        if after <= before * (1.0 + CROSSED_COST_MARGIN):
+            log.info("frame %d: the legs were crossed; searched again on their own sides", self.frames)
+            self.x, self._W = x2, W
+            for name, P in found.items():
+                self.particles[name] = np.array(P)
+            self.uncrossings += 1
 
     def _check_walking_backwards(self, pts: np.ndarray, t: float) -> None:
         """Recover a track turned by 180 degrees: a person whose pelvis went ``WALK_WINDOW_M``
