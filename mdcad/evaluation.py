@@ -122,6 +122,7 @@ def evaluate(gt: GroundTruth, poses: list[dict], max_dt: float = 0.020, truth_at
     pt = np.array([float(p["t"]) for p in poses]) if poses else np.zeros(0)
     order = np.argsort(pt, kind="stable")
     pt = pt[order]
+    truth_at_pose = truth_at_times(gt, pt) if truth_at == "pose" else None
     errors = np.full((len(gt.t), 4), np.nan)
     for i, t in enumerate(gt.t):
         if len(pt) == 0:
@@ -135,7 +136,7 @@ def evaluate(gt: GroundTruth, poses: list[dict], max_dt: float = 0.020, truth_at
         if pose.get("lost", False):
             continue
         markers = pose.get("markers") or {}
-        at = gt.markers[i] if truth_at == "sample" else truth_at_times(gt, pt[c:c + 1])[0]
+        at = gt.markers[i] if truth_at_pose is None else truth_at_pose[c]
         for j, name in enumerate(MARKERS):
             v = markers.get(name)
             truth = at[j]

@@ -86,11 +86,17 @@ def sh(cmd: list[str]) -> str:
     return res.stdout
 
 
+def recording_dir(out: Path, case: str, seed: int) -> Path:
+    """Where ``case``'s recording of ``seed`` is simulated: one per motion, rig layout and
+    calibration error (cases that differ only in how they track share it)."""
+    motion, rig, _, _ = CASES[case]
+    tag = f"-{case}" if case in CALIBRATION else ("" if rig is None else f"-rig-{rig}")
+    return out / f"{motion}{tag}_{seed}"
+
+
 def run_case(out: Path, case: str, seed: int, particles: int) -> dict:
     motion, rig, seconds, extra = CASES[case]
-    rec = out / (f"{motion}_{seed}" if rig is None else f"{motion}-rig-{rig}_{seed}")
-    if case in CALIBRATION:
-        rec = out / f"{motion}-{case}_{seed}"
+    rec = recording_dir(out, case, seed)
     if not (rec / "groundtruth.csv").is_file():
         sim = ["--rig", str(write_rig(out, rig))] if rig is not None else []
         if case in CALIBRATION:

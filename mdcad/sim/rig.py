@@ -24,6 +24,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+import cv2
 import numpy as np
 import yaml
 
@@ -72,9 +73,7 @@ def perturbed_pose(T_world_camera: np.ndarray, degrees: float, metres: float,
     axis, shift = rng.normal(size=3), rng.normal(size=3)
     axis /= np.linalg.norm(axis)
     shift /= np.linalg.norm(shift)
-    th = np.deg2rad(degrees)
-    K = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
-    R = np.eye(3) + np.sin(th) * K + (1.0 - np.cos(th)) * (K @ K)  # Rodrigues
+    R = cv2.Rodrigues(axis * np.deg2rad(degrees))[0]
     T[:3, :3] = R @ T[:3, :3]
     T[:3, 3] = T[:3, 3] + metres * shift
     return T

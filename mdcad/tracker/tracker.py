@@ -360,18 +360,19 @@ class Tracker:
         self.x = x
         self._track_limbs(pts, x, layers, first_noise=True)
 
-    def _track_limbs(self, pts, x, layers, first_noise=True, init=False) -> None:
+    def _track_limbs(self, pts, x, layers, first_noise=True, init=False, limbs=LIMBS) -> None:
         """The limb partitions, after the torso: in tracking, the limbs of each of
         ``LIMB_BATCHES`` are annealed side by side (one likelihood call per layer scores
         both), each against the base costs of the pose before the batch; the batches, and
-        the limbs in initialisation, follow one another, each seeing the ones before."""
+        the limbs in initialisation (those of ``limbs``), follow one another, each seeing the
+        ones before."""
         cfg = self.config
         R_t, pelvis = torso_frame(x[None, 0:6])
         fk = forward_kinematics(x, self.dims)  # the limbs' previous bones: each batch moves only its own
         W, joints = fk.world_to_part()[0], fk.joints[0]
         C = self._costs(W=W)
         head = self._head_cost(pts, x)
-        for batch in [(name,) for name in LIMBS] if init else LIMB_BATCHES:
+        for batch in [(name,) for name in limbs] if init else LIMB_BATCHES:
             jobs = []
             for name in batch:
                 dof = list(PARTITIONS[name])
@@ -786,29 +787,14 @@ class Tracker:
         if self._crossed < CROSSED_FRAMES:
             return
         self._crossed = 0
-        cfg = self.config
-        W = self._W.copy()
-        C = self._costs(W=W)
-        before = float(C.min(axis=0).sum())
-        head = self._head_cost(pts, x)
-        x2, found = x.copy(), {}
-        for name in ("rleg", "lleg"):
-            dof = list(PARTITIONS[name])
-            base, root, wide = self._limb_reach(name, pts, C, head, R_t, pelvis)
-            idx = self._own_side(name, pts, wide, R_t[0], pelvis[0])
-            score = self._limb_score(name, self._prepare(idx, base[idx]), R_t[0], root)
-            P, est = self._init_limb(score, LOWER[dof], UPPER[dof], cfg.init_layers)
-            x2[dof] = est
-            W[list(PARTITION_PARTS[name])] = limb_world_to_part(name, R_t[0], root, est[None], self.dims)[0]
-            C = self._costs(W=W)
-            found[name] = P
-        after = float(C.min(axis=0).sum())
-        if after <= before * (1.0 + CROSSED_COST_MARGIN):
+        saved = (self.x, self._W, dict(self.particles))
+        before = float(self._costs(W=self._W).min(axis=0).sum())
+        self._track_limbs(pts, x.copy(), self.config.init_layers, init=True, limbs=("rleg", "lleg"))
+        if float(self._costs(W=self._W).min(axis=0).sum()) <= before * (1.0 + CROSSED_COST_MARGIN):
             log.info("frame %d: the legs were crossed; searched again on their own sides", self.frames)
-            self.x, self._W = x2, W
-            for name, P in found.items():
-                self.particles[name] = np.array(P)
             self.uncrossings += 1
+        else:
+            self.x, self._W, self.particles = saved
 
     def _check_walking_backwards(self, pts: np.ndarray, t: float) -> None:
         """Recover a track turned by 180 degrees: a person whose pelvis went ``WALK_WINDOW_M``
