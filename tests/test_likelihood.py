@@ -9,6 +9,7 @@ may put the point on different sides.
 from __future__ import annotations
 
 import os
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -209,7 +210,8 @@ def test_more_particles_than_buffers(device):
     Tuning(vec=8, block=4, chunk_points=96, local_size=5),
     Tuning(vec=16, block=3, chunk_points=768, local_size=16, rsqrt_newton=3),  # plain-operator rsqrt
     Tuning(skip_empty=1),
-], ids=["gpu-default", "scalar", "vec8", "newton", "skip-empty"])  # fmt: skip
+    Tuning(zero_copy=False),  # the GPUs' path: a write, the launch and a read per call
+], ids=["gpu-default", "scalar", "vec8", "newton", "skip-empty", "copies"])  # fmt: skip
 def test_other_launch_shapes(device, tuning):
     lik = OpenCLLikelihood(SHAPE, PARAMS, device=device, tuning=tuning)
     rng = np.random.default_rng(tuning.vec)
@@ -220,6 +222,40 @@ def test_other_launch_shapes(device, tuning):
     want_l, want_c = associate(lik.points, w2p[0], SHAPE, PARAMS.alpha)
     assert np.mean(labels == want_l) > 0.999
     np.testing.assert_allclose(cost[labels == want_l], want_c[labels == want_l], atol=1e-5)
+
+
+def test_zero_copy_gives_the_copying_paths_numbers(device):
+    """Buffers over host memory (one launch and one finish per call) and device buffers with
+    explicit copies give bit-identical results for every kind of call, calls in a row
+    included (each must see its own inputs, not the last call's); on a CPU device sharing
+    the host's memory the probe finds zero copy usable."""
+    import pyopencl as cl
+
+    fast = OpenCLLikelihood(SHAPE, PARAMS, device=device)
+    slow = OpenCLLikelihood(SHAPE, PARAMS, device=device, tuning=replace(fast.tuning, zero_copy=False))
+    forced = OpenCLLikelihood(SHAPE, PARAMS, device=device, tuning=replace(fast.tuning, zero_copy=True))
+    assert slow.zero_copy is False and forced.zero_copy is True
+    dev = fast.device
+    if dev.type & cl.device_type.CPU and dev.host_unified_memory:
+        assert fast.zero_copy is True
+    rng = np.random.default_rng(31)
+    points, w2p = random_problem(rng, 300, 700, SHAPE)
+    R_t, root, angles, _ = _limb_problem(rng, "rarm", 300, 10)
+    torso = rng.normal(0.0, 0.05, (300, 6)) + [0.4, -0.3, 0.95, 0.7, 0.0, 0.0]
+    results = []
+    for lik in (fast, slow, forced):
+        lik.set_points(points)
+        ctx = lik.prepare(np.arange(0, 700, 3), np.linspace(0.0, 1.0, 234))
+        out = [lik.evaluate(ctx, w2p, ALL), lik.evaluate(ctx, w2p[:7, [1, 2]], (1, 2)),
+               lik.evaluate_limb(ctx, "rarm", R_t, root, angles, DIMS),
+               lik.evaluate_limbs([ctx, lik.prepare(np.arange(5, 400), None)], ["rarm", "larm"], R_t,
+                                  np.stack([root, root + [0.0, 0.3, 0.0]]), np.stack([angles, angles[::-1]]), DIMS),
+               lik.evaluate_torso(ctx, torso, None, (0,)), lik.part_costs(w2p[0]), *lik.associate(w2p[1])]
+        results.append(out)
+    for other in results[1:]:
+        for a, b in zip(results[0], other, strict=True):
+            np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(results[0][0][:7], results[0][1])  # the calls differ: no stale inputs
 
 
 # ---------------------------------------------------------------- limb partitions (transforms on the device)
@@ -401,7 +437,6 @@ def test_other_shapes_and_classes(device):
     wider = shape.scaled(1.2)
     lik.set_shape(wider)
     check(lik, points, w2p, ALL, shape=wider)
-    from dataclasses import replace
 
     parts = list(shape.parts)
     parts[2] = replace(parts[2], b_left=parts[2].b_left * 1.3)

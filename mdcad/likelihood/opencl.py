@@ -64,7 +64,12 @@ class Tuning:
     multiple of ``vec * block``); ``local_size``: particles per work-group; ``rsqrt_newton``:
     0 = OpenCL ``rsqrt``, n = bit-level estimate plus n Newton steps; ``skip_empty``: 1 = skip
     a point vector for a part when none of its points is in the part's z-range (a branch per
-    vector and part: slower on unordered points, faster when many vectors miss a part)."""
+    vector and part: slower on unordered points, faster when many vectors miss a part);
+    ``zero_copy``: the host arrays of the per-call buffers (transforms or angles in, sums
+    out) are the buffers' memory (``CL_MEM_USE_HOST_PTR``), so a call is one launch and one
+    ``finish`` instead of a write, a launch and a read: None = where the device shares the
+    host's memory and a probe at start-up shows that it really does (CPU devices such as
+    PoCL's); False = always copy (GPUs)."""
 
     vec: int = 16
     block: int = 3
@@ -72,6 +77,7 @@ class Tuning:
     local_size: int = 64
     rsqrt_newton: int = 0
     skip_empty: int = 0
+    zero_copy: bool | None = None
 
     @classmethod
     def for_device(cls, device) -> Tuning:
@@ -142,6 +148,27 @@ def part_classes(packed: np.ndarray) -> list[int]:
             cls |= F_SHOULDER
         out.append(cls)
     return out
+
+
+#: Alignment (bytes) of the host arrays that back zero-copy buffers: a page, which every
+#: implementation that can use host memory in place accepts.
+_HOST_ALIGN = 4096
+
+_PROBE_SOURCE = """
+__kernel void probe(__global const float *in, __global float *out) {
+    const int i = get_global_id(0);
+    out[i] = in[i] + 1.0f;
+}
+"""
+
+
+def aligned_zeros(shape, dtype=np.float32) -> np.ndarray:
+    """A zeroed C-contiguous array whose data starts on a ``_HOST_ALIGN`` boundary."""
+    dtype = np.dtype(dtype)
+    n = int(np.prod(shape)) * dtype.itemsize
+    raw = np.zeros(n + _HOST_ALIGN, dtype=np.uint8)
+    start = (-raw.ctypes.data) % _HOST_ALIGN
+    return raw[start:start + n].view(dtype).reshape(shape)
 
 
 def _limb_rows(out: np.ndarray, name: str, R_t: np.ndarray, root: np.ndarray, origin: np.ndarray,
@@ -239,6 +266,7 @@ class OpenCLLikelihood:
             self.queue = cl.CommandQueue(self.context)
         except cl.Error as exc:
             raise CLError(f"cannot open OpenCL device {self.device.name.strip()}: {exc}") from exc
+        self.zero_copy = self._probe_zero_copy() if t.zero_copy is None else bool(t.zero_copy)
         self._alpha2 = np.float32(params.alpha**2)
         self._scale = -1.0 / (2.0 * params.sigma**2)  # eq. (8) in log space
         self._variants: dict[tuple[int, ...], dict] = {}
@@ -258,6 +286,55 @@ class OpenCLLikelihood:
         self._max_points_hint = max_points
         self.set_shape(shape)
         self.set_points(np.zeros((0, 3), dtype=np.float32))
+
+    def _probe_zero_copy(self) -> bool:
+        """Whether buffers made over host arrays (``USE_HOST_PTR``) are those arrays on this
+        device: a kernel must see what the host wrote after the buffer was made and the host
+        what the kernel wrote, with no copy or map. Only tried where the device says it
+        shares the host's memory; any failure means no."""
+        cl = self._cl
+        try:
+            if not (self.device.type & cl.device_type.CPU) or not self.device.host_unified_memory:
+                return False
+            a, b = aligned_zeros(64), aligned_zeros(64)
+            flags = cl.mem_flags
+            buf_a = cl.Buffer(self.context, flags.READ_ONLY | flags.USE_HOST_PTR, hostbuf=a)
+            buf_b = cl.Buffer(self.context, flags.WRITE_ONLY | flags.USE_HOST_PTR, hostbuf=b)
+            knl = cl.Kernel(cl.Program(self.context, _PROBE_SOURCE).build(), "probe")
+            knl.set_args(buf_a, buf_b)
+            ok = True
+            for value in (1.0, 2.5):
+                a[:] = np.arange(64, dtype=np.float32) * value  # written after the buffer was made
+                cl.enqueue_nd_range_kernel(self.queue, knl, (64,), None)
+                self.queue.finish()
+                ok &= bool(np.array_equal(b, a + 1.0))
+            return ok
+        except cl.Error as exc:
+            log.debug("zero-copy probe failed on %s: %s", self.device.name.strip(), exc)
+            return False
+
+    def _io_buffer(self, host: np.ndarray, write_only: bool = False):
+        """A buffer for ``host`` (from ``aligned_zeros``): its memory where ``zero_copy``,
+        else a device buffer of its size (``_to_device`` / ``_from_device`` copy)."""
+        cl = self._cl
+        flags = cl.mem_flags.WRITE_ONLY if write_only else cl.mem_flags.READ_ONLY
+        if self.zero_copy:
+            return cl.Buffer(self.context, flags | cl.mem_flags.USE_HOST_PTR, hostbuf=host)
+        return cl.Buffer(self.context, flags, size=host.nbytes)
+
+    def _to_device(self, buf, host: np.ndarray) -> None:
+        """Queue the upload of ``host`` to ``buf`` (nothing to do where ``zero_copy``: the
+        queue is idle between calls, so the host's writes are in place before the launch)."""
+        if not self.zero_copy:
+            self._cl.enqueue_copy(self.queue, buf, host, is_blocking=False)
+
+    def _from_device(self, host: np.ndarray, buf) -> None:
+        """Wait for the queue and have ``buf``'s contents in ``host`` (a view of the array
+        the buffer was made for)."""
+        if self.zero_copy:
+            self.queue.finish()
+        else:
+            self._cl.enqueue_copy(self.queue, host, buf, is_blocking=True)
 
     @property
     def device_name(self) -> str:
@@ -318,8 +395,8 @@ class OpenCLLikelihood:
         if need <= self._m_cap:
             return
         cap = max(need, 2 * self._m_cap)
-        self._xf_host = np.zeros((cap, 16), dtype=np.float32)
-        self._xf_buf = self._cl.Buffer(self.context, self._cl.mem_flags.READ_ONLY, size=cap * 64)
+        self._xf_host = aligned_zeros((cap, 16))
+        self._xf_buf = self._io_buffer(self._xf_host)
         self._m_cap = cap
         self._forget_args()
 
@@ -327,8 +404,8 @@ class OpenCLLikelihood:
         if n <= self._out_cap:
             return
         cap = max(n, 2 * self._out_cap)
-        self._out_host = np.zeros(cap, dtype=np.float32)
-        self._out_buf = self._cl.Buffer(self.context, self._cl.mem_flags.WRITE_ONLY, size=cap * 4)
+        self._out_host = aligned_zeros(cap)
+        self._out_buf = self._io_buffer(self._out_host, write_only=True)
         self._out_cap = cap
         self._forget_args()
 
@@ -525,9 +602,9 @@ class OpenCLLikelihood:
         knl.set_arg(6, np.int32(nvec_all))
         out = self._out_host[: b * n_chunks * m_pad]
         try:
-            cl.enqueue_copy(self.queue, self._ang_buf, host, is_blocking=False)
+            self._to_device(self._ang_buf, host)
             cl.enqueue_nd_range_kernel(self.queue, knl, (n_chunks, m_pad, b), (1, L, 1))
-            cl.enqueue_copy(self.queue, out, self._out_buf, is_blocking=True)
+            self._from_device(out, self._out_buf)
         except cl.Error as exc:
             raise CLError(f"OpenCL likelihood failed on {self.device.name.strip()} (m={m}, limbs={names}, "
                           f"points={[c.n for c in ctxs]}): {exc}") from exc  # fmt: skip
@@ -576,9 +653,8 @@ class OpenCLLikelihood:
         """``(rows, 4)`` float32 host rows of the parameter buffer (grown when needed)."""
         if rows > self._ang_cap:
             self._ang_cap = max(rows, 2 * self._ang_cap)
-            self._ang_host = np.zeros((self._ang_cap, 4), dtype=np.float32)
-            flags = self._cl.mem_flags.READ_ONLY
-            self._ang_buf = self._cl.Buffer(self.context, flags, size=self._ang_cap * 16)
+            self._ang_host = aligned_zeros((self._ang_cap, 4))
+            self._ang_buf = self._io_buffer(self._ang_host)
         return self._ang_host[:rows]
 
     def _launch(self, ctx: PreparedPoints, parts: tuple[int, ...], kind: str, in_buf, host: np.ndarray,
@@ -609,9 +685,9 @@ class OpenCLLikelihood:
             last["dims"] = dims
         out = self._out_host[: n_chunks * m_pad]
         try:
-            cl.enqueue_copy(self.queue, in_buf, host, is_blocking=False)
+            self._to_device(in_buf, host)
             cl.enqueue_nd_range_kernel(self.queue, knl, (n_chunks, m_pad), (1, L))
-            cl.enqueue_copy(self.queue, out, self._out_buf, is_blocking=True)
+            self._from_device(out, self._out_buf)
         except cl.Error as exc:
             raise CLError(f"OpenCL likelihood failed on {self.device.name.strip()} (m={m}, {what}, "
                           f"points={ctx.n}): {exc}") from exc  # fmt: skip
@@ -629,8 +705,8 @@ class OpenCLLikelihood:
             consts = np.ascontiguousarray(self._constants[: len(PARTS)])
             flags = cl.mem_flags
             self._assoc_shape = cl.Buffer(self.context, flags.READ_ONLY | flags.COPY_HOST_PTR, hostbuf=consts)
-            self._assoc_xf_host = np.zeros((9, 16), dtype=np.float32)
-            self._assoc_xf = cl.Buffer(self.context, flags.READ_ONLY, size=9 * 64)
+            self._assoc_xf_host = aligned_zeros((9, 16))
+            self._assoc_xf = self._io_buffer(self._assoc_xf_host)
             knls = {}
             for name in ("associate", "part_costs"):
                 knl = cl.Kernel(prg, name)
@@ -650,7 +726,7 @@ class OpenCLLikelihood:
         xf = self._assoc_xf_host.reshape(9, 4, 4)
         xf[...] = W
         xf[:, :3, 3] = W[:, :3, 3] + W[:, :3, :3] @ self._frame.origin
-        self._cl.enqueue_copy(self.queue, self._assoc_xf, self._assoc_xf_host, is_blocking=False)
+        self._to_device(self._assoc_xf, self._assoc_xf_host)
 
     def associate(self, world_to_part: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Data association (eq. 9) of one pose over the frame's points, on the device.
@@ -668,10 +744,10 @@ class OpenCLLikelihood:
         npts = frame.nvec * self.tuning.vec
         if npts > self._assoc_cap:
             self._assoc_cap = max(npts, self._max_points_hint)
-            self._assoc_label_host = np.zeros(self._assoc_cap, dtype=np.int32)
-            self._assoc_cost_host = np.zeros(self._assoc_cap, dtype=np.float32)
-            self._assoc_label = cl.Buffer(self.context, cl.mem_flags.WRITE_ONLY, size=self._assoc_cap * 4)
-            self._assoc_cost = cl.Buffer(self.context, cl.mem_flags.WRITE_ONLY, size=self._assoc_cap * 4)
+            self._assoc_label_host = aligned_zeros(self._assoc_cap, np.int32)
+            self._assoc_cost_host = aligned_zeros(self._assoc_cap)
+            self._assoc_label = self._io_buffer(self._assoc_label_host, write_only=True)
+            self._assoc_cost = self._io_buffer(self._assoc_cost_host, write_only=True)
             knl.set_arg(4, self._assoc_label)
             knl.set_arg(5, self._assoc_cost)
         knl.set_arg(0, frame.buffer)
@@ -681,8 +757,9 @@ class OpenCLLikelihood:
         lab, cost = self._assoc_label_host[:npts], self._assoc_cost_host[:npts]
         try:
             cl.enqueue_nd_range_kernel(self.queue, knl, (gsize,), (L,))
-            cl.enqueue_copy(self.queue, lab, self._assoc_label, is_blocking=False)
-            cl.enqueue_copy(self.queue, cost, self._assoc_cost, is_blocking=True)
+            if not self.zero_copy:
+                cl.enqueue_copy(self.queue, lab, self._assoc_label, is_blocking=False)
+            self._from_device(cost, self._assoc_cost)
         except cl.Error as exc:
             raise CLError(
                 f"OpenCL association failed on {self.device.name.strip()} (points={n}): {exc}"
@@ -707,8 +784,8 @@ class OpenCLLikelihood:
         npts = frame.nvec * self.tuning.vec
         if 9 * npts > self._costs_cap:
             self._costs_cap = 9 * max(npts, self._max_points_hint)
-            self._costs_host = np.zeros(self._costs_cap, dtype=np.float32)
-            self._costs_buf = cl.Buffer(self.context, cl.mem_flags.WRITE_ONLY, size=self._costs_cap * 4)
+            self._costs_host = aligned_zeros(self._costs_cap)
+            self._costs_buf = self._io_buffer(self._costs_host, write_only=True)
             knl.set_arg(4, self._costs_buf)
         knl.set_arg(0, frame.buffer)
         knl.set_arg(5, np.int32(frame.nvec))
@@ -717,7 +794,7 @@ class OpenCLLikelihood:
         out = self._costs_host[: 9 * npts]
         try:
             cl.enqueue_nd_range_kernel(self.queue, knl, (gsize,), (L,))
-            cl.enqueue_copy(self.queue, out, self._costs_buf, is_blocking=True)
+            self._from_device(out, self._costs_buf)
         except cl.Error as exc:
             raise CLError(
                 f"OpenCL part costs failed on {self.device.name.strip()} (points={n}): {exc}"
