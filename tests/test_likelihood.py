@@ -249,7 +249,8 @@ def test_zero_copy_gives_the_copying_paths_numbers(device):
         out = [lik.evaluate(ctx, w2p, ALL), lik.evaluate(ctx, w2p[:7, [1, 2]], (1, 2)),
                lik.evaluate_limb(ctx, "rarm", R_t, root, angles, DIMS),
                lik.evaluate_limbs([ctx, lik.prepare(np.arange(5, 400), None)], ["rarm", "larm"], R_t,
-                                  np.stack([root, root + [0.0, 0.3, 0.0]]), np.stack([angles, angles[::-1]]), DIMS),
+                                  np.stack([root, root + [0.0, 0.3, 0.0]]), np.stack([angles, angles[::-1]]),
+                                  DIMS),
                lik.evaluate_torso(ctx, torso, None, (0,)), lik.part_costs(w2p[0]), *lik.associate(w2p[1])]
         results.append(out)
     for other in results[1:]:
