@@ -213,30 +213,57 @@ __kernel void limb_cost_sums(__global const floatV *restrict pts, __global const
  *             particle p of limb l at 5 nl + 2 (l m + p) and the float4 after (nl = global
  *             size 2)
  * shape_all   NPARTS float16s per limb at NPARTS l
- * out         out[(l * n_chunks + c) * m_pad + p], n_chunks = global size 0 */
-__kernel void limbs_cost_sums(__global const floatV *restrict pts_all, __global const float4 *restrict ang_all,
-                              __global const float16 *restrict shape_all, __global float *restrict out,
-                              const int m, const int m_pad, const int nvec_all)
-{
-    const int l = get_global_id(2);
-    __global const float4 *restrict ang = ang_all + 5 * l;
-    const float4 range = ang[4];
-    const int start = (int)range.x, nvec = (int)range.y;
-    __global const floatV *restrict px = pts_all + start;
-    __global const floatV *restrict py = pts_all + nvec_all + start;
-    __global const floatV *restrict pz = pts_all + 2 * nvec_all + start;
-    __global const floatV *restrict base = pts_all + 3 * nvec_all + start;
-    __global const float16 *restrict shape = shape_all + NPARTS * l;
-    const int c = get_global_id(0);
-    const int p = get_global_id(1);
-    if (p >= m)
-        return;
-    const float4 r0 = ang[0], r1 = ang[1], r2 = ang[2], lc = ang[3];
-    const int pa = 5 * (int)get_global_size(2) + 2 * (l * m + p);
-    const float4 ca = ang_all[pa], sa = ang_all[pa + 1];
+ * out         out[(l * n_chunks + c) * m_pad + p], n_chunks = global size 0
+ * (the range row's third lane is the limb's kind for limbs2_cost_sums below, 0 here) */
+#define LIMBS_ARGS                                                                           \
+    __global const floatV *restrict pts_all, __global const float4 *restrict ang_all,        \
+        __global const float16 *restrict shape_all, __global float *restrict out, const int m, \
+        const int m_pad, const int nvec_all
+/* limb l's points, constants and transforms (range: its row (start_l, nvec_l, kind_l, 0)) */
+#define LIMBS_ITEM                                                                           \
+    const int l = get_global_id(2);                                                          \
+    __global const float4 *restrict ang = ang_all + 5 * l;                                   \
+    const float4 range = ang[4];                                                             \
+    const int start = (int)range.x, nvec = (int)range.y;                                     \
+    __global const floatV *restrict px = pts_all + start;                                    \
+    __global const floatV *restrict py = pts_all + nvec_all + start;                         \
+    __global const floatV *restrict pz = pts_all + 2 * nvec_all + start;                     \
+    __global const floatV *restrict base = pts_all + 3 * nvec_all + start;                   \
+    __global const float16 *restrict shape = shape_all + NPARTS * l;                         \
+    const int c = get_global_id(0);                                                          \
+    const int p = get_global_id(1);                                                          \
+    if (p >= m)                                                                              \
+        return;                                                                              \
+    const float4 r0 = ang[0], r1 = ang[1], r2 = ang[2], lc = ang[3];                         \
+    const int pa = 5 * (int)get_global_size(2) + 2 * (l * m + p);                            \
+    const float4 ca = ang_all[pa], sa = ang_all[pa + 1];                                     \
     LIMB_TRANSFORMS(r0, r1, r2, lc, ca, sa)
+
+__kernel void limbs_cost_sums(LIMBS_ARGS)
+{
+    LIMBS_ITEM
     CHUNK_SUM((l * (int)get_global_size(0) + c) * m_pad + p)
 }
+
+#ifdef PART_CLASSES_B
+/* limbs2_cost_sums: limbs_cost_sums for limbs of two kinds in one launch (the arms and the
+ * legs, whose parts differ in class): limb l's parts have the classes PART_CLASSES where its
+ * range row says kind 0 and PART_CLASSES_B where it says 1. Each branch is compiled for its
+ * classes (SLOT_CLASS is redefined between them); a work-item takes one of them throughout. */
+__kernel void limbs2_cost_sums(LIMBS_ARGS)
+{
+    LIMBS_ITEM
+    if (range.z == 0.0f) {
+        CHUNK_SUM((l * (int)get_global_size(0) + c) * m_pad + p)
+    } else {
+#undef SLOT_CLASS
+#define SLOT_CLASS(q) ((int)(((ulong)(PART_CLASSES_B) >> (4 * (q))) & 15UL))
+        CHUNK_SUM((l * (int)get_global_size(0) + c) * m_pad + p)
+#undef SLOT_CLASS
+#define SLOT_CLASS(q) ((int)(((ulong)(PART_CLASSES) >> (4 * (q))) & 15UL))
+    }
+}
+#endif
 #undef PART_XF
 #undef LOWER_TRANSFORM
 #undef DOT3

@@ -305,8 +305,9 @@ def test_limb_transforms_on_the_device_match_the_reference(lik, name, k):
 
 
 def test_limbs_side_by_side_match_each_limb_alone(lik):
-    """``evaluate_limbs`` (alike limbs in one launch, each on its own points and base costs)
-    gives row by row the numbers of ``evaluate_limb``, and the reference's within tolerance;
+    """``evaluate_limbs`` (the limbs in one launch, each on its own points and base costs,
+    arms and legs with their own part classes) gives row by row the numbers of
+    ``evaluate_limb``, and the reference's within tolerance;
     the order of the limbs, a limb with no points and a second call on the same contexts
     (the kept shared buffer) change nothing."""
     rng = np.random.default_rng(77)
@@ -331,6 +332,13 @@ def test_limbs_side_by_side_match_each_limb_alone(lik):
     assert np.array_equal(lik.evaluate_limbs(ctxs, names, R_t, roots, angles, DIMS), got)
     rev = lik.evaluate_limbs(ctxs[::-1], names[::-1], R_t, roots[::-1], angles[::-1], DIMS)
     assert np.array_equal(rev[::-1], got)
+    # an arm and a leg (two kinds, one launch of limbs2_cost_sums), and the kinds interleaved
+    pair = lik.evaluate_limbs([ctxs[0], ctxs[2]], ["rarm", "rleg"], R_t, roots[[0, 2]], angles[[0, 2]], DIMS)
+    assert np.array_equal(pair, alone[[0, 2]])
+    order = [2, 0, 3, 1]
+    mixed = lik.evaluate_limbs([ctxs[i] for i in order], [names[i] for i in order], R_t, roots[order],
+                               angles[order], DIMS)  # fmt: skip
+    assert np.array_equal(mixed, alone[order])
     assert np.all(got[3] == 0.0)  # no points: every particle scores 0
     want = ref.evaluate_limbs([ref.prepare(i, b) for i, b in subsets], names, R_t, roots, angles, DIMS)
     from mdcad.model.kinematics import limb_world_to_part

@@ -355,18 +355,26 @@ class OpenCLLikelihood:
         self._variants.clear()
         self._assoc_kernel = None
 
-    def _defines(self, parts: tuple[int, ...]) -> dict:
-        t = self.tuning
-        classes = sum(self._classes[q] << (4 * i) for i, q in enumerate(parts))
-        return {"NPARTS": len(parts), "PART_CLASSES": f"{classes:#x}UL", "VEC": t.vec, "BLOCK": t.block,
-                "CHUNK_VECS": t.chunk_vecs, "RSQRT_NEWTON": t.rsqrt_newton,
-                "SKIP_EMPTY": t.skip_empty}  # fmt: skip
+    def _class_bits(self, parts) -> str:
+        return f"{sum(self._classes[q] << (4 * i) for i, q in enumerate(parts)):#x}UL"
 
-    def _variant(self, parts: tuple[int, ...]):
-        v = self._variants.get(parts)
+    def _defines(self, parts: tuple[int, ...], second: tuple[int, ...] | None = None) -> dict:
+        t = self.tuning
+        defines = {"NPARTS": len(parts), "PART_CLASSES": self._class_bits(parts), "VEC": t.vec,
+                   "BLOCK": t.block, "CHUNK_VECS": t.chunk_vecs, "RSQRT_NEWTON": t.rsqrt_newton,
+                   "SKIP_EMPTY": t.skip_empty}  # fmt: skip
+        if second is not None:
+            defines["PART_CLASSES_B"] = self._class_bits(second)
+        return defines
+
+    def _variant(self, parts: tuple[int, ...], second: tuple[int, ...] | None = None):
+        """The kernels of ``parts`` (built on first use); with ``second``, a limb pair's parts
+        of another kind, the program that also has ``limbs2_cost_sums`` for both kinds."""
+        key = parts if second is None else (parts, second)
+        v = self._variants.get(key)
         if v is None:
             cl = self._cl
-            prg = build_program(self.context, "likelihood.cl", self._defines(parts))
+            prg = build_program(self.context, "likelihood.cl", self._defines(parts, second))
             knl = cl.Kernel(prg, "point_cost_sums")
             consts = np.ascontiguousarray(self._constants[list(parts)])
             sbuf = cl.Buffer(
@@ -376,11 +384,13 @@ class OpenCLLikelihood:
             v = {"shape": sbuf, "point": (knl, {})}  # kind -> (kernel, the arguments last set)
             names = {"limb": "limb_cost_sums", "limbs": "limbs_cost_sums", "torso": "torso_cost_sums"} if len(
                 parts) <= 2 else {"torso": "torso_cost_sums"}  # fmt: skip
+            if second is not None:
+                names["limbs2"] = "limbs2_cost_sums"
             for kind, fn in names.items():
                 k = cl.Kernel(prg, fn)
                 k.set_arg(2, sbuf)
                 v[kind] = (k, {})
-            self._variants[parts] = v
+            self._variants[key] = v
         return v
 
     def _forget_args(self) -> None:
@@ -529,10 +539,11 @@ class OpenCLLikelihood:
     def evaluate_limbs(self, ctxs, names, R_t: np.ndarray, roots: np.ndarray, angles: np.ndarray,
                        dims) -> np.ndarray:
         """``(b, m)``: row i is ``evaluate_limb(ctxs[i], names[i], R_t, roots[i], angles[i],
-        dims)`` (both parts of each limb). Limbs whose parts have the same classes (the two
-        arms; the two legs) are scored in one launch of ``limbs_cost_sums``, on their
+        dims)`` (both parts of each limb). The limbs are scored in one launch, on their
         points gathered into one buffer (kept for the next layer's call on the same
-        contexts).
+        contexts): ``limbs_cost_sums`` when their parts have the same classes (the two arms;
+        the two legs), ``limbs2_cost_sums`` for limbs of two kinds (arms and legs); more
+        kinds take one launch per kind.
 
         ``ctxs``: ``b`` contexts from :meth:`prepare`; ``names``: ``b`` distinct limbs;
         ``roots``: ``(b, 3)``; ``angles``: ``(b, m, 4)``.
@@ -552,6 +563,9 @@ class OpenCLLikelihood:
         groups: dict[tuple, list[int]] = {}
         for i, name in enumerate(names):
             groups.setdefault(tuple(self._classes[q] for q in PARTITION_PARTS[name][:2]), []).append(i)
+        if len(groups) == 2:  # arms and legs: one launch, each limb with its kind's classes
+            kinds = [0 if i in next(iter(groups.values())) else 1 for i in range(b)]
+            return self._launch_limbs(list(ctxs), list(names), R_t, roots, a, dims, kinds)
         for rows in groups.values():
             if len(rows) == 1:
                 i = rows[0]
@@ -561,7 +575,9 @@ class OpenCLLikelihood:
                                                roots[rows], a[rows], dims)  # fmt: skip
         return out
 
-    def _launch_limbs(self, ctxs, names, R_t, roots, a, dims) -> np.ndarray:
+    def _launch_limbs(self, ctxs, names, R_t, roots, a, dims, kinds=None) -> np.ndarray:
+        """One launch scoring the limbs ``names``: all of one kind (``limbs_cost_sums``), or,
+        with ``kinds`` (0 or 1 per limb, both present), of two (``limbs2_cost_sums``)."""
         cl = self._cl
         b, m = a.shape[0], a.shape[1]
         if m == 0:
@@ -577,8 +593,15 @@ class OpenCLLikelihood:
             shared = self._limbs_points = (key, list(ctxs), buf, starts, nvecs, int(sum(nvecs)))
         _, _, pts_buf, starts, nvecs, nvec_all = shared
         parts0 = tuple(PARTITION_PARTS[names[0]][:2])
-        v = self._variant(parts0)
-        knl = v["limbs"][0]
+        if kinds is None:
+            kinds = [0] * b
+            v = self._variant(parts0)
+            knl = v["limbs"][0]
+        else:
+            parts0 = tuple(PARTITION_PARTS[names[kinds.index(0)]][:2])
+            parts1 = tuple(PARTITION_PARTS[names[kinds.index(1)]][:2])
+            v = self._variant(parts0, parts1)
+            knl = v["limbs2"][0]
         skey = ("shapes", tuple(names))
         sbuf = v.get(skey)
         if sbuf is None:
@@ -588,7 +611,7 @@ class OpenCLLikelihood:
         host = self._param_rows(5 * b + 2 * b * m)
         for i, name in enumerate(names):
             _limb_rows(host[5 * i: 5 * i + 4], name, R_t, roots[i], ctxs[i].origin, dims)
-            host[5 * i + 4] = (starts[i], nvecs[i], 0.0, 0.0)
+            host[5 * i + 4] = (starts[i], nvecs[i], kinds[i], 0.0)
         _cos_sin_rows(a.reshape(b * m, 4), host[5 * b:].reshape(b * m, 2, 4))
         t = self.tuning
         L = t.local_size

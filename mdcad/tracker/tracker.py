@@ -58,8 +58,11 @@ _LIMB_JOINTS = {"rarm": [JOINT_INDEX["relbow"], JOINT_INDEX["rwrist"]],
                 "larm": [JOINT_INDEX["lelbow"], JOINT_INDEX["lwrist"]],
                 "rleg": [JOINT_INDEX["rknee"], JOINT_INDEX["rankle"]],
                 "lleg": [JOINT_INDEX["lknee"], JOINT_INDEX["lankle"]]}  # fmt: skip
-#: Limbs annealed side by side when tracking (their points rarely meet): the arms, then the legs.
-LIMB_BATCHES = (("rarm", "larm"), ("rleg", "lleg"))
+#: Limbs annealed side by side when tracking, each batch against the pose before it: all four
+#: at once (with the torso fixed they are independent, as in the paper; one likelihood launch
+#: per layer scores them). Arms first, then legs (the legs seeing the arms' new estimates)
+#: tracked no better and cost ~2 ms a frame more (docs/tracking.md).
+LIMB_BATCHES = (("rarm", "larm", "rleg", "lleg"),)
 #: An initialisation searches each leg on the points of its own half of the body, and this
 #: far (m) across the mid-plane.
 MIDLINE_M = 0.03
@@ -204,6 +207,7 @@ class Tracker:
         self._last_t: float | None = None
         self._vel: np.ndarray | None = None  # (22,) smoothed DOF velocity, per second
         self._cost_cache: tuple | None = None  # (frame, W, C) of the last part_costs call
+        self._fk_cache: list = []  # (pose bytes, dims, FKResult) of the last two poses
         self._walk: deque = deque()  # (t, pelvis x, y) of the last second
         self._dt_scale = 1.0
         self._rival: dict | None = None
@@ -222,6 +226,20 @@ class Tracker:
             self.lik = make_likelihood(self.config, self.shape)
         else:
             self.lik.set_shape(self.shape)
+
+    def _fk(self, x: np.ndarray):
+        """``forward_kinematics`` of one pose ``x`` ``(22,)``, remembered for the last two
+        poses asked for (the pose reported, its checks in ``finish`` and the next frame's
+        start ask for the same one); the arrays are read-only."""
+        key = np.asarray(x, dtype=np.float64).tobytes()
+        for k, dims, fk in self._fk_cache:
+            if k == key and dims is self.dims:
+                return fk
+        fk = forward_kinematics(x, self.dims)
+        fk.transforms.flags.writeable = False
+        fk.joints.flags.writeable = False
+        self._fk_cache = [(key, self.dims, fk), *self._fk_cache[:1]]
+        return fk
 
     def _evaluate(self, ctx, world_to_part, parts) -> np.ndarray:
         t0 = time.perf_counter()
@@ -243,7 +261,7 @@ class Tracker:
         """``(9, n)`` every part's cost (d^2 or alpha^2) of every frame point at pose ``x``
         (or for its world-to-part transforms ``W`` ``(9, 4, 4)``)."""
         if W is None:
-            W = forward_kinematics(x, self.dims).world_to_part()[0]
+            W = self._fk(x).world_to_part()[0]
         cached = self._cost_cache
         if cached is not None and cached[0] == self.frames and np.array_equal(cached[1], W):
             return cached[2]  # the same pose on the same frame's points (read-only)
@@ -343,7 +361,7 @@ class Tracker:
         x = self.x.copy()
         # torso partition: scored on the torso, the parts that move rigidly with it at their
         # previous joint angles (TORSO_CONTEXT) and the head; the other parts keep their points
-        T = forward_kinematics(x, self.dims).transforms[0]
+        T = self._fk(x).transforms[0]
         rest = self._costs(W=rigid_inverse(T))[_TORSO_REST].min(axis=0)
         sub = self._torso_subset(rest)
         ctx = self._prepare(sub, rest[sub])
@@ -363,12 +381,12 @@ class Tracker:
     def _track_limbs(self, pts, x, layers, first_noise=True, init=False, limbs=LIMBS) -> None:
         """The limb partitions, after the torso: in tracking, the limbs of each of
         ``LIMB_BATCHES`` are annealed side by side (one likelihood call per layer scores
-        both), each against the base costs of the pose before the batch; the batches, and
+        them all), each against the base costs of the pose before the batch; the batches, and
         the limbs in initialisation (those of ``limbs``), follow one another, each seeing the
         ones before."""
         cfg = self.config
         R_t, pelvis = torso_frame(x[None, 0:6])
-        fk = forward_kinematics(x, self.dims)  # the limbs' previous bones: each batch moves only its own
+        fk = self._fk(x)  # the limbs' previous bones: each batch moves only its own
         W, joints = fk.world_to_part()[0], fk.joints[0]
         C = self._costs(W=W)
         head = self._head_cost(pts, x)
@@ -781,7 +799,7 @@ class Tracker:
         ``CROSSED_COST_MARGIN``."""
         x = self.x
         R_t, pelvis = torso_frame(x[None, 0:6])
-        ankles = forward_kinematics(x, self.dims).joints[0][_ANKLES]
+        ankles = self._fk(x).joints[0][_ANKLES]
         lateral = (ankles - pelvis[0]) @ R_t[0][:, 1]  # the torso's y axis points to the subject's left
         self._crossed = self._crossed + 1 if lateral[0] - lateral[1] >= CROSSED_M else 0
         if self._crossed < CROSSED_FRAMES:
@@ -927,6 +945,6 @@ class Tracker:
         else:
             dof = self.x.copy()
             dof[3] = (dof[3] + np.pi) % (2 * np.pi) - np.pi  # heading reported in [-pi, pi)
-            joints = forward_kinematics(self.x, self.dims).joints[0]
+            joints = self._fk(self.x).joints[0].copy()
         return PoseEstimate(seq=cloud.seq, t=cloud.t, lost=bool(lost or self.x is None), dof=dof,
                             joints=joints, score=score, points=len(pts))  # fmt: skip
