@@ -475,3 +475,21 @@ def test_legs_that_really_cross_stay_crossed():
         tr._check_crossed_legs(tr._pts)
     assert tr.uncrossings == 0
     assert np.allclose(tr.x, x)
+
+
+def test_other_parts_costs_are_the_minimum_over_the_other_parts_rows():
+    """Each limb's base costs from ``_other_parts_costs`` equal the minimum over the seven
+    rows of the parts that are not the limb's and the head ball's costs, bit for bit."""
+    from mdcad.model.kinematics import PARTITION_PARTS
+    from mdcad.tracker.tracker import LIMBS, _other_parts_costs
+
+    rng = np.random.default_rng(5)
+    C = rng.uniform(0.0, 1.0, (9, 300))
+    head = rng.uniform(0.0, 1.2, 300)
+    got = _other_parts_costs(C, head, LIMBS)
+    assert set(got) == set(LIMBS)
+    for name in LIMBS:
+        rows = [q for q in range(9) if q not in PARTITION_PARTS[name]]
+        want = np.minimum(C[rows].min(axis=0), head)
+        assert np.array_equal(got[name], want)
+        assert not np.array_equal(got[name], np.minimum(C.min(axis=0), head))  # its own parts left out

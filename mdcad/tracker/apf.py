@@ -215,5 +215,8 @@ def anneal_batch(
             betas = survival_beta(ll, survival)
         w = normalised_weights(betas[:b, None] * ll)
         best = ll.max(axis=1)
-        x = x[np.arange(b)[:, None], systematic_resample(rng, w)]
+        # row i's draws, as flat indices into the (b m, d) particles: one take (~6x faster
+        # than indexing with a (b, 1) and a (b, m) array)
+        rows = systematic_resample(rng, w) + (np.arange(b) * m)[:, None]
+        x = x.reshape(b * m, d).take(rows.ravel(), axis=0).reshape(b, m, d)
     return x, est, best

@@ -117,6 +117,23 @@ CROSSED_COST_MARGIN = 0.01
 _ANKLES = [JOINT_INDEX["rankle"], JOINT_INDEX["lankle"]]
 
 
+def _other_parts_costs(C: np.ndarray, head: np.ndarray, names) -> dict:
+    """Per limb of ``names``, the points' costs under every part but its own two, and under
+    the head ball: the minimum over the rows of ``C`` ``(9, n)`` of the other parts and
+    ``head`` ``(n,)``, from one minimum per limb (the same numbers as taking each limb's
+    seven rows, in a few operations instead of a copy of seven rows per limb)."""
+    own = {name: np.minimum(C[PARTITION_PARTS[name][0]], C[PARTITION_PARTS[name][1]]) for name in LIMBS}
+    rest = np.minimum(C[0], head)  # the torso and the head, in no limb
+    out = {}
+    for name in names:
+        base = rest.copy()
+        for other in LIMBS:
+            if other != name:
+                np.minimum(base, own[other], out=base)
+        out[name] = base
+    return out
+
+
 def _straight_legs(x: np.ndarray) -> bool:
     """Both knees of pose ``x`` bent less than ``STRAIGHT_KNEE``."""
     return bool(np.max(np.abs(x[_KNEES])) < STRAIGHT_KNEE)
@@ -306,12 +323,14 @@ class Tracker:
             return idx
         return np.sort(self.rng.choice(idx, k, replace=False))
 
-    def _limb_reach(self, name, pts, C, head, R_t, pelvis):
+    def _limb_reach(self, name, pts, C, head, R_t, pelvis, base=None):
         """``(base, root, wide)`` of a limb at the pose whose part costs are ``C`` ``(9, n)``:
-        the points' costs under every other part and the head ball, the limb's root joint,
-        and the indices of the points within its reach that those do not explain."""
-        parts = PARTITION_PARTS[name]
-        base = np.minimum(C[[q for q in range(9) if q not in parts]].min(axis=0), head)
+        the points' costs under every other part and the head ball (``base``, when given,
+        from :func:`_other_parts_costs`), the limb's root joint, and the indices of the
+        points within its reach that those do not explain."""
+        if base is None:
+            parts = PARTITION_PARTS[name]
+            base = np.minimum(C[[q for q in range(9) if q not in parts]].min(axis=0), head)
         root = limb_root(name, R_t, pelvis, self.dims)[0]
         return base, root, self._limb_subset(name, pts, base, root)
 
@@ -392,9 +411,10 @@ class Tracker:
         head = self._head_cost(pts, x)
         for batch in [(name,) for name in limbs] if init else LIMB_BATCHES:
             jobs = []
+            bases = _other_parts_costs(C, head, batch)
             for name in batch:
                 dof = list(PARTITIONS[name])
-                base, root, wide = self._limb_reach(name, pts, C, head, R_t, pelvis)
+                base, root, wide = self._limb_reach(name, pts, C, head, R_t, pelvis, bases[name])
                 if init:
                     idx = self._own_side(name, pts, wide, R_t[0], pelvis[0]) if name.endswith("leg") else wide
                 else:
