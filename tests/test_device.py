@@ -184,6 +184,7 @@ def test_self_test_passes_on_the_chosen_device(cl, clean_env):
     ok, err, msg = self_test(m=48, s=300)
     assert ok, msg
     assert 0.0 < err < 0.01 and "matches the NumPy reference" in msg
+    assert msg.endswith(("zero-copy buffers", "copied buffers"))  # which path the self-test checked
 
 
 def test_self_test_reports_a_device_that_cannot_build(cl, clean_env):

@@ -273,7 +273,9 @@ def self_test(device=None, *, m: int = 96, s: int = 400, seed: int = 0) -> tuple
     a 2-part limb partition. Returns ``(ok, max_error_nats, message)``: ``max_error_nats``
     is the largest per-particle difference not explained by points within 3e-6 m of a
     discontinuity of the model (see :func:`mdcad.likelihood.opencl.tolerance_nats`);
-    ``ok`` when it is within the tolerance. Never raises for kernel faults: they give
+    ``ok`` when it is within the tolerance; the message names whether the likelihood's
+    per-call buffers are the host's memory (``Tuning.zero_copy``, probed at start-up) or
+    copied. Never raises for kernel faults: they give
     ``ok = False`` and the error in the message (no platform still raises CLError).
     """
     from mdcad.likelihood.opencl import OpenCLLikelihood, discontinuity_slack, random_problem, tolerance_nats
@@ -313,4 +315,6 @@ def self_test(device=None, *, m: int = 96, s: int = 400, seed: int = 0) -> tuple
             msg = f"kernel disagrees with the NumPy reference by {worst:.4g} nats"
             return False, worst, f"{msg} (tolerance {tolerance_nats(s):.3g}) on {where}, {dev}"
     msg = f"kernel matches the NumPy reference within {worst:.2g} nats per particle"
-    return True, worst, f"{msg} (tolerance {tolerance_nats(s):.3g}) on {describe_device(lik.device)}"
+    buffers = "zero-copy buffers" if lik.zero_copy else "copied buffers"
+    where = f"{describe_device(lik.device)}, {buffers}"
+    return True, worst, f"{msg} (tolerance {tolerance_nats(s):.3g}) on {where}"
