@@ -455,9 +455,12 @@ class Tracker:
         R_t, pelvis = torso_frame(x[None, 0:6])
         C = self._costs(W=W)
         head = self._head_cost(pts, x)
+        bases = (C, _other_parts_costs(C, head, LIMBS))
         for name in LIMBS:
             dof = list(PARTITIONS[name])
-            base, root, wide = self._limb_reach(name, pts, C, head, R_t, pelvis)
+            if bases[0] is not C:  # a limb before was re-found: the costs changed
+                bases = (C, _other_parts_costs(C, head, LIMBS))
+            base, root, wide = self._limb_reach(name, pts, C, head, R_t, pelvis, bases[1][name])
             P, C = self._redetect_limb(name, x, W, C, head, base, wide, self.particles[name], LOWER[dof],
                                        UPPER[dof], R_t[0], root)  # fmt: skip
             self.particles[name] = np.array(P)
