@@ -42,7 +42,9 @@
 #define CHUNK_VECS 48
 #endif
 
-#define SLOT_CLASS(q) ((int)(((ulong)(PART_CLASSES) >> (4 * (q))) & 15UL))
+/* The class of part slot q in a set of 4-bit classes; SLOT_CLASS: in PART_CLASSES. */
+#define CLASS_OF(classes, q) ((int)(((ulong)(classes) >> (4 * (q))) & 15UL))
+#define SLOT_CLASS(q) CLASS_OF(PART_CLASSES, q)
 
 #if BLOCK == 1
 #define FOR_BLOCK(F) F(0)
@@ -257,10 +259,10 @@ __kernel void limbs2_cost_sums(LIMBS_ARGS)
         CHUNK_SUM((l * (int)get_global_size(0) + c) * m_pad + p)
     } else {
 #undef SLOT_CLASS
-#define SLOT_CLASS(q) ((int)(((ulong)(PART_CLASSES_B) >> (4 * (q))) & 15UL))
+#define SLOT_CLASS(q) CLASS_OF(PART_CLASSES_B, q)
         CHUNK_SUM((l * (int)get_global_size(0) + c) * m_pad + p)
 #undef SLOT_CLASS
-#define SLOT_CLASS(q) ((int)(((ulong)(PART_CLASSES) >> (4 * (q))) & 15UL))
+#define SLOT_CLASS(q) CLASS_OF(PART_CLASSES, q)
     }
 }
 #endif

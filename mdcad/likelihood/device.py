@@ -316,5 +316,5 @@ def self_test(device=None, *, m: int = 96, s: int = 400, seed: int = 0) -> tuple
             return False, worst, f"{msg} (tolerance {tolerance_nats(s):.3g}) on {where}, {dev}"
     msg = f"kernel matches the NumPy reference within {worst:.2g} nats per particle"
     buffers = "zero-copy buffers" if lik.zero_copy else "copied buffers"
-    where = f"{describe_device(lik.device)}, {buffers}"
-    return True, worst, f"{msg} (tolerance {tolerance_nats(s):.3g}) on {where}"
+    dev = describe_device(lik.device)
+    return True, worst, f"{msg} (tolerance {tolerance_nats(s):.3g}) on {dev}, {buffers}"

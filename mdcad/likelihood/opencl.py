@@ -328,13 +328,14 @@ class OpenCLLikelihood:
         if not self.zero_copy:
             self._cl.enqueue_copy(self.queue, buf, host, is_blocking=False)
 
-    def _from_device(self, host: np.ndarray, buf) -> None:
-        """Wait for the queue and have ``buf``'s contents in ``host`` (a view of the array
-        the buffer was made for)."""
+    def _from_device(self, *pairs) -> None:
+        """Wait for the queue and have each ``(host, buf)`` pair's buffer contents in its
+        ``host`` (a view of the array the buffer was made for)."""
         if self.zero_copy:
             self.queue.finish()
-        else:
-            self._cl.enqueue_copy(self.queue, host, buf, is_blocking=True)
+            return
+        for i, (host, buf) in enumerate(pairs):
+            self._cl.enqueue_copy(self.queue, host, buf, is_blocking=i == len(pairs) - 1)
 
     @property
     def device_name(self) -> str:
@@ -564,7 +565,8 @@ class OpenCLLikelihood:
         for i, name in enumerate(names):
             groups.setdefault(tuple(self._classes[q] for q in PARTITION_PARTS[name][:2]), []).append(i)
         if len(groups) == 2:  # arms and legs: one launch, each limb with its kind's classes
-            kinds = [0 if i in next(iter(groups.values())) else 1 for i in range(b)]
+            first = set(next(iter(groups.values())))
+            kinds = [0 if i in first else 1 for i in range(b)]
             return self._launch_limbs(list(ctxs), list(names), R_t, roots, a, dims, kinds)
         for rows in groups.values():
             if len(rows) == 1:
@@ -592,14 +594,12 @@ class OpenCLLikelihood:
             # the contexts are held so that their ids stay theirs while the buffer is kept
             shared = self._limbs_points = (key, list(ctxs), buf, starts, nvecs, int(sum(nvecs)))
         _, _, pts_buf, starts, nvecs, nvec_all = shared
-        parts0 = tuple(PARTITION_PARTS[names[0]][:2])
         if kinds is None:
             kinds = [0] * b
-            v = self._variant(parts0)
+            v = self._variant(tuple(PARTITION_PARTS[names[0]][:2]))
             knl = v["limbs"][0]
         else:
-            parts0 = tuple(PARTITION_PARTS[names[kinds.index(0)]][:2])
-            parts1 = tuple(PARTITION_PARTS[names[kinds.index(1)]][:2])
+            parts0, parts1 = (tuple(PARTITION_PARTS[names[kinds.index(k)]][:2]) for k in (0, 1))
             v = self._variant(parts0, parts1)
             knl = v["limbs2"][0]
         skey = ("shapes", tuple(names))
@@ -627,7 +627,7 @@ class OpenCLLikelihood:
         try:
             self._to_device(self._ang_buf, host)
             cl.enqueue_nd_range_kernel(self.queue, knl, (n_chunks, m_pad, b), (1, L, 1))
-            self._from_device(out, self._out_buf)
+            self._from_device((out, self._out_buf))
         except cl.Error as exc:
             raise CLError(f"OpenCL likelihood failed on {self.device.name.strip()} (m={m}, limbs={names}, "
                           f"points={[c.n for c in ctxs]}): {exc}") from exc  # fmt: skip
@@ -710,7 +710,7 @@ class OpenCLLikelihood:
         try:
             self._to_device(in_buf, host)
             cl.enqueue_nd_range_kernel(self.queue, knl, (n_chunks, m_pad), (1, L))
-            self._from_device(out, self._out_buf)
+            self._from_device((out, self._out_buf))
         except cl.Error as exc:
             raise CLError(f"OpenCL likelihood failed on {self.device.name.strip()} (m={m}, {what}, "
                           f"points={ctx.n}): {exc}") from exc  # fmt: skip
@@ -780,9 +780,7 @@ class OpenCLLikelihood:
         lab, cost = self._assoc_label_host[:npts], self._assoc_cost_host[:npts]
         try:
             cl.enqueue_nd_range_kernel(self.queue, knl, (gsize,), (L,))
-            if not self.zero_copy:
-                cl.enqueue_copy(self.queue, lab, self._assoc_label, is_blocking=False)
-            self._from_device(cost, self._assoc_cost)
+            self._from_device((lab, self._assoc_label), (cost, self._assoc_cost))
         except cl.Error as exc:
             raise CLError(
                 f"OpenCL association failed on {self.device.name.strip()} (points={n}): {exc}"
@@ -817,7 +815,7 @@ class OpenCLLikelihood:
         out = self._costs_host[: 9 * npts]
         try:
             cl.enqueue_nd_range_kernel(self.queue, knl, (gsize,), (L,))
-            self._from_device(out, self._costs_buf)
+            self._from_device((out, self._costs_buf))
         except cl.Error as exc:
             raise CLError(
                 f"OpenCL part costs failed on {self.device.name.strip()} (points={n}): {exc}"

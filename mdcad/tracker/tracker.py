@@ -61,7 +61,7 @@ _LIMB_JOINTS = {"rarm": [JOINT_INDEX["relbow"], JOINT_INDEX["rwrist"]],
 #: Limbs annealed side by side when tracking, each batch against the pose before it: all four
 #: at once (with the torso fixed they are independent, as in the paper; one likelihood launch
 #: per layer scores them). Arms first, then legs (the legs seeing the arms' new estimates)
-#: tracked no better and cost ~2 ms a frame more (docs/tracking.md).
+#: tracked no better and cost 1.7 ms a frame more (docs/tracking.md).
 LIMB_BATCHES = (("rarm", "larm", "rleg", "lleg"),)
 #: An initialisation searches each leg on the points of its own half of the body, and this
 #: far (m) across the mid-plane.
@@ -323,16 +323,12 @@ class Tracker:
             return idx
         return np.sort(self.rng.choice(idx, k, replace=False))
 
-    def _limb_reach(self, name, pts, C, head, R_t, pelvis, base=None):
-        """``(base, root, wide)`` of a limb at the pose whose part costs are ``C`` ``(9, n)``:
-        the points' costs under every other part and the head ball (``base``, when given,
-        from :func:`_other_parts_costs`), the limb's root joint, and the indices of the
+    def _limb_reach(self, name, pts, base, R_t, pelvis):
+        """``(root, wide)`` of a limb whose points' costs under every other part and the head
+        ball are ``base`` (:func:`_other_parts_costs`): its root joint, and the indices of the
         points within its reach that those do not explain."""
-        if base is None:
-            parts = PARTITION_PARTS[name]
-            base = np.minimum(C[[q for q in range(9) if q not in parts]].min(axis=0), head)
         root = limb_root(name, R_t, pelvis, self.dims)[0]
-        return base, root, self._limb_subset(name, pts, base, root)
+        return root, self._limb_subset(name, pts, base, root)
 
     def _limb_subset(self, name, pts, base, root) -> np.ndarray:
         d = self.dims
@@ -414,7 +410,8 @@ class Tracker:
             bases = _other_parts_costs(C, head, batch)
             for name in batch:
                 dof = list(PARTITIONS[name])
-                base, root, wide = self._limb_reach(name, pts, C, head, R_t, pelvis, bases[name])
+                base = bases[name]
+                root, wide = self._limb_reach(name, pts, base, R_t, pelvis)
                 if init:
                     idx = self._own_side(name, pts, wide, R_t[0], pelvis[0]) if name.endswith("leg") else wide
                 else:
@@ -455,12 +452,13 @@ class Tracker:
         R_t, pelvis = torso_frame(x[None, 0:6])
         C = self._costs(W=W)
         head = self._head_cost(pts, x)
-        bases = (C, _other_parts_costs(C, head, LIMBS))
+        bases, costs_of = _other_parts_costs(C, head, LIMBS), C
         for name in LIMBS:
             dof = list(PARTITIONS[name])
-            if bases[0] is not C:  # a limb before was re-found: the costs changed
-                bases = (C, _other_parts_costs(C, head, LIMBS))
-            base, root, wide = self._limb_reach(name, pts, C, head, R_t, pelvis, bases[1][name])
+            if costs_of is not C:  # a limb before was re-found: the costs changed
+                bases, costs_of = _other_parts_costs(C, head, LIMBS), C
+            base = bases[name]
+            root, wide = self._limb_reach(name, pts, base, R_t, pelvis)
             P, C = self._redetect_limb(name, x, W, C, head, base, wide, self.particles[name], LOWER[dof],
                                        UPPER[dof], R_t[0], root)  # fmt: skip
             self.particles[name] = np.array(P)
