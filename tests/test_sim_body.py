@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from mdcad.errors import ConfigError
 from mdcad.geometry import KINECT_V1, Camera, look_at
 from mdcad.model.kinematics import JOINTS
 from mdcad.sim import SimulatedRig
@@ -26,6 +27,27 @@ def test_seeds_change_proportions_and_the_same_seed_repeats():
     assert Body.random(np.random.default_rng(7)) == Body.random(np.random.default_rng(7))
     assert SimulatedRig(seed=3).subject == SimulatedRig(seed=3).subject
     assert SimulatedRig(seed=3).subject != SimulatedRig(seed=4).subject
+
+
+def test_given_sizes_replace_the_drawn_ones_and_keep_the_rest_of_the_seed():
+    drawn = Body.random(np.random.default_rng(5))
+    given = Body.random(np.random.default_rng(5), height=1.30, girth=1.4, limb_girth=0.8)
+    assert given.dims.height == 1.30 and given.girth == 1.4 and given.limb_girth == 0.8
+    k = 1.30 / drawn.dims.height
+    for f in ("upper_arm", "lower_leg", "shoulder_width", "torso"):  # the seed's proportions, new height
+        assert getattr(given.dims, f) == pytest.approx(getattr(drawn.dims, f) * k, rel=1e-9)
+    assert given.belly == drawn.belly  # the numbers after the overridden draws are the seed's
+    assert Body.random(np.random.default_rng(5), girth=drawn.girth) == drawn
+    top = given.ankle_height + given.dims.lower_leg + given.dims.upper_leg + given.dims.torso
+    assert top + given.head_offset + given.head_radii[2] == pytest.approx(1.30, abs=1e-9)
+    for bad in ({"height": 0.5}, {"height": 2.5}, {"girth": 0.3}, {"limb_girth": 2.0}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            Body.random(np.random.default_rng(5), **bad)
+    assert SimulatedRig(seed=3, body={"height": 2.0}).subject.height == 2.0
+    with pytest.raises(ConfigError, match="unknown key.*weight"):
+        SimulatedRig(seed=3, body={"weight": 90})
+    with pytest.raises(ConfigError, match="outside"):
+        SimulatedRig(seed=3, body={"girth": 5})
 
 
 def test_standing_height_adds_up():

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import yaml
 
 from mdcad.cli import main
 from mdcad.errors import ConfigError
@@ -123,6 +124,15 @@ def test_cli_writes_a_recording_and_refuses_bad_input(tmp_path, capsys):
     assert "unknown motion 'moonwalk'" in capsys.readouterr().err
     assert main(["simulate", str(tmp_path / "s"), "--seconds", "-1", "--quiet"]) == 78
     assert "seconds" in capsys.readouterr().err
+    for flag, value in (("--height", "2.9"), ("--girth", "1.2,x"), ("--girth", "1,2,3"), ("--girth", "0.2")):
+        assert main(["simulate", str(tmp_path / "b"), "--seconds", "0.2", flag, value, "--quiet"]) == 78
+        assert flag in capsys.readouterr().err
+    assert not (tmp_path / "b").exists()
+    assert main(["simulate", str(tmp_path / "b"), "--seconds", "0.2", "--height", "1.3", "--girth", "1.3,0.9",
+                 "--quiet"]) == 0  # fmt: skip
+    assert Recording(tmp_path / "b").subject.height == 1.3
+    sim = yaml.safe_load((tmp_path / "b" / "simulation.yaml").read_text())["body"]
+    assert (sim["girth"], sim["limb_girth"]) == (1.3, 0.9)
 
 
 def test_cli_plays_a_bvh_clip(tmp_path, mocap_dir, monkeypatch):

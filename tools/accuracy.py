@@ -2,7 +2,7 @@
 """Accuracy matrix of docs/accuracy.md: simulate, track and evaluate (Table I) per case.
 
     python3 tools/accuracy.py --out work/accuracy [--seeds 201,202,203] [--particles 2000]
-        [--cases matrix|motions|rigs|calibration|all|circle2,circle1,...] [--jobs 1]
+        [--cases matrix|motions|rigs|calibration|bodies|all|circle2,circle1,...] [--jobs 1]
 
 Each case is a simulated recording (``mdcad simulate``), tracked with ``mdcad track`` and
 scored with ``mdcad eval``: ``matrix`` (the default) the motion-capture clips of
@@ -10,7 +10,8 @@ scored with ``mdcad eval``: ``matrix`` (the default) the motion-capture clips of
 no clip shows (6 s each); ``rigs`` the 360-degree walk on other camera layouts (written as
 ``rig-*.yaml`` into the output folder and simulated with ``mdcad simulate --rig``);
 ``calibration`` the walk on the default rig with the second camera's rig.yaml entry off by
-``CALIBRATION``'s error (``mdcad simulate --calibration-error``). Prints a
+``CALIBRATION``'s error (``mdcad simulate --calibration-error``); ``bodies`` the walk by people
+of ``BODIES``' sizes, with and without their subject.yaml. Prints a
 table of mean and spread over the seeds and writes ``summary.json``. The seeds are not the
 ones the tracker was developed on.
 """
@@ -21,6 +22,7 @@ import argparse
 import json
 import subprocess
 import sys
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -47,6 +49,11 @@ RIGS = {
 CALIBRATION = {"calib-0.25": (0.25, 0.005), "calib-0.5": (0.5, 0.01), "calib-1": (1.0, 0.02),
                "calib-2": (2.0, 0.04)}  # fmt: skip
 
+#: Bodies outside the seeds' draws (height 1.55-1.95 m, girths 0.85-1.2 / 0.9-1.12): a child's
+#: height, a very tall adult, a thin and a heavy build (``mdcad simulate --height/--girth``).
+BODIES = {"short": ["--height", "1.3"], "tall": ["--height", "2.05"], "slim": ["--girth", "0.8,0.85"],
+          "heavy": ["--girth", "1.35,1.15"]}  # fmt: skip
+
 CASES = {
     # name: (motion, rig layout or None, seconds or None, track args)
     "circle2": ("circle-walk", None, None, []),
@@ -58,14 +65,24 @@ CASES = {
     **{m: (f"procedural-{m}", None, 6.0, []) for m in ("kick", "squat", "bow", "punch", "jacks")},
     **{f"rig-{r}": ("circle-walk", r, None, []) for r in RIGS},
     **{c: ("circle-walk", None, None, []) for c in CALIBRATION},
+    **{f"body-{b}": ("circle-walk", None, None, []) for b in BODIES},
+    **{f"body-{b}-nosubject": ("circle-walk", None, None, ["--no-subject"]) for b in BODIES},
 }
 GROUPS = {
     "matrix": ["circle2", "circle2-nosubject", "circle1", "circle1-k1", "wave2", "raise2"],
     "motions": ["kick", "squat", "bow", "punch", "jacks"],
     "rigs": [f"rig-{r}" for r in RIGS],
     "calibration": list(CALIBRATION),
+    "bodies": [f"body-{b}{v}" for b in BODIES for v in ("", "-nosubject")],
 }
-GROUPS["all"] = [c for g in ("matrix", "motions", "rigs", "calibration") for c in GROUPS[g]]
+GROUPS["all"] = [c for g in ("matrix", "motions", "rigs", "calibration", "bodies") for c in GROUPS[g]]
+
+
+def body_of(case: str) -> str | None:
+    """The ``BODIES`` entry a case simulates, or None (the seed's own body)."""
+    if not case.startswith("body-"):
+        return None
+    return case.removeprefix("body-").removesuffix("-nosubject")
 
 
 def write_rig(out: Path, name: str) -> Path:
@@ -90,21 +107,39 @@ def recording_dir(out: Path, case: str, seed: int) -> Path:
     """Where ``case``'s recording of ``seed`` is simulated: one per motion, rig layout and
     calibration error (cases that differ only in how they track share it)."""
     motion, rig, _, _ = CASES[case]
+    body = body_of(case)
     tag = f"-{case}" if case in CALIBRATION else ("" if rig is None else f"-rig-{rig}")
+    tag += "" if body is None else f"-body-{body}"
     return out / f"{motion}{tag}_{seed}"
 
 
+def _simulate(out: Path, case: str, seed: int, rec: Path) -> None:
+    """Simulate ``case``'s recording of ``seed`` into ``rec`` unless it is there."""
+    motion, rig, seconds, _ = CASES[case]
+    if (rec / "groundtruth.csv").is_file():
+        return
+    sim = ["--rig", str(write_rig(out, rig))] if rig is not None else []
+    if case in CALIBRATION:
+        sim += ["--calibration-error", ",".join(str(v) for v in CALIBRATION[case])]
+    if seconds is not None:
+        sim += ["--seconds", str(seconds)]
+    if body_of(case) is not None:
+        sim += BODIES[body_of(case)]
+    sh([sys.executable, "-m", "mdcad", "simulate", str(rec), "--motion", motion, "--seed", str(seed),
+        "--quiet", *sim])  # fmt: skip
+
+
+_SIMULATING: dict[Path, threading.Lock] = {}
+_SIMULATING_LOCK = threading.Lock()
+
+
 def run_case(out: Path, case: str, seed: int, particles: int) -> dict:
-    motion, rig, seconds, extra = CASES[case]
+    extra = CASES[case][3]
     rec = recording_dir(out, case, seed)
-    if not (rec / "groundtruth.csv").is_file():
-        sim = ["--rig", str(write_rig(out, rig))] if rig is not None else []
-        if case in CALIBRATION:
-            sim += ["--calibration-error", ",".join(str(v) for v in CALIBRATION[case])]
-        if seconds is not None:
-            sim += ["--seconds", str(seconds)]
-        sh([sys.executable, "-m", "mdcad", "simulate", str(rec), "--motion", motion, "--seed", str(seed),
-            "--quiet", *sim])  # fmt: skip
+    with _SIMULATING_LOCK:  # cases sharing a recording in parallel jobs: one simulates, the others wait
+        lock = _SIMULATING.setdefault(rec, threading.Lock())
+    with lock:
+        _simulate(out, case, seed, rec)
     poses = out / f"{case}_{seed}.jsonl"
     t0 = time.perf_counter()
     summary = sh([sys.executable, "-m", "mdcad", "track", str(rec), "--out", str(poses), "--particles",
@@ -124,7 +159,7 @@ def main() -> int:
     ap.add_argument("--seeds", default="201,202,203")
     ap.add_argument("--particles", type=int, default=2000)
     ap.add_argument("--cases", default="matrix",
-                    help="case names or groups (matrix, motions, rigs, calibration, all)")
+                    help="case names or groups (matrix, motions, rigs, calibration, bodies, all)")
     ap.add_argument("--jobs", type=int, default=1, help="cases run in parallel")
     args = ap.parse_args()
     out = Path(args.out)
@@ -135,7 +170,6 @@ def main() -> int:
         if c not in CASES:
             sys.exit(f"unknown case {c!r} (known: {', '.join([*GROUPS, *CASES])})")
     jobs = [(c, s) for c in cases for s in seeds]
-    # simulate each recording once before tracking in parallel
     with ThreadPoolExecutor(max_workers=args.jobs) as ex:
         results = list(ex.map(lambda cs: (cs, run_case(out, cs[0], cs[1], args.particles)), jobs))
     summary: dict = {"particles": args.particles, "seeds": seeds, "cases": {}}

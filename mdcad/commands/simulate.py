@@ -1,5 +1,5 @@
 """``mdcad simulate OUT [--motion NAME|FILE.bvh] [--cameras N | --rig RIG.yaml] [--seconds S] [--seed N]
-[--calibration-error DEG,M]``.
+[--calibration-error DEG,M] [--height M] [--girth TRUNK[,LIMBS]]``.
 
 Writes a simulated multi-Kinect recording (format v1 with labels, subject.yaml and
 groundtruth.csv); see ``docs/simulator.md``.
@@ -34,6 +34,12 @@ def add_arguments(p):
                    help="write rig.yaml as a calibration this far off would (every camera but the first "
                         "turned by DEG degrees and moved by M metres in random directions); the frames "
                         "are rendered from the true poses")
+    p.add_argument("--height", type=float, default=None, metavar="M",
+                   help="the person's standing height in metres (0.9-2.3; default drawn from the seed, "
+                        "1.55-1.95)")
+    p.add_argument("--girth", default=None, metavar="TRUNK[,LIMBS]",
+                   help="girth factors of a standard adult's radii (0.6-1.8), of the trunk and of the limbs "
+                        "(one number: both; default drawn from the seed, 0.85-1.2 and 0.9-1.12)")
     p.add_argument("--quiet", action="store_true", help="no progress line")
 
 
@@ -63,8 +69,28 @@ def run(args) -> int:
             raise ConfigError(None, "--calibration-error",
                               f"expected DEG,M (e.g. 0.5,0.01), got {args.calibration_error!r}") from None
         error = (deg, metres)
+    from mdcad.sim.body import GIRTH_RANGE, HEIGHT_RANGE
+
+    body = {}
+    if args.height is not None:
+        if not HEIGHT_RANGE[0] <= args.height <= HEIGHT_RANGE[1]:
+            lo, hi = HEIGHT_RANGE
+            raise ConfigError(None, "--height", f"expected {lo}-{hi} m, got {args.height}")
+        body["height"] = args.height
+    if args.girth is not None:
+        try:
+            g = [float(v) for v in args.girth.split(",")]
+            if len(g) not in (1, 2):
+                raise ValueError
+        except ValueError:
+            raise ConfigError(None, "--girth",
+                              f"expected TRUNK or TRUNK,LIMBS (e.g. 1.3,1.1), got {args.girth!r}") from None
+        if not all(GIRTH_RANGE[0] <= v <= GIRTH_RANGE[1] for v in g):
+            lo, hi = GIRTH_RANGE
+            raise ConfigError(None, "--girth", f"expected factors in {lo}-{hi}, got {args.girth}")
+        body["girth"], body["limb_girth"] = g[0], g[-1]
     simulate(out, motion=args.motion, cameras=cameras, seconds=args.seconds, seed=args.seed,
-             progress=progress, calibration_error=error)  # fmt: skip
+             progress=progress, calibration_error=error, body=body)  # fmt: skip
     if show:
         print(file=sys.stderr)
     print(f"wrote {out} in {time.perf_counter() - t0:.1f} s")

@@ -4,7 +4,8 @@ The surface is deliberately *not* the tracker's extended-cylinder model (``mdcad
 limbs, neck, hands and feet are tapered capsules (the convex hull of two spheres of different
 radii: a truncated cone tangent to both end spheres, ray-cast exactly), the pelvis, abdomen,
 chest and head are ellipsoids, and the shoulders and ankles carry extra spheres. Proportions (height
-1.55-1.95 m, each segment ratio, girths, head size) are drawn from the seed.
+1.55-1.95 m, each segment ratio, girths, head size) are drawn from the seed; the height and the
+girths can be given instead (``mdcad simulate --height``, ``--girth``).
 
 :class:`Actor` puts a :class:`Body` on a :class:`~mdcad.sim.motion.Motion`: at any time it
 re-chains the motion's source joints to the body's bone lengths and lifts them so the soles
@@ -24,6 +25,16 @@ from mdcad.sim.skeleton import SIM_INDEX, SIM_JOINTS, rechain
 __all__ = ["Body", "Actor", "Surface"]
 
 J = SIM_INDEX
+
+
+#: Accepted overrides of :meth:`Body.random` (standing height in metres; girth factors of a
+#: standard adult's radii): a small child to a very tall adult, a thin to a heavy build.
+HEIGHT_RANGE = (0.9, 2.3)
+GIRTH_RANGE = (0.6, 1.8)
+
+
+def _given(value: float | None, drawn: float) -> float:
+    return drawn if value is None else float(value)
 
 
 @dataclass(frozen=True)
@@ -60,10 +71,22 @@ class Body:
     limb_girth: float
 
     @classmethod
-    def random(cls, rng: np.random.Generator) -> Body:
+    def random(cls, rng: np.random.Generator, height: float | None = None, girth: float | None = None,
+               limb_girth: float | None = None) -> Body:
         """Draw proportions from ``rng``: height U(1.55, 1.95) m, each segment ratio +-8 %,
-        girths 0.85-1.2 of a standard adult's."""
+        girths 0.85-1.2 of a standard adult's.
+
+        ``height``, ``girth`` (trunk, neck, shoulders and thigh roots) and ``limb_girth`` (the
+        limbs), when given, replace the drawn values; everything else is drawn as without them
+        (the same numbers are taken from ``rng``), so a seed keeps its proportions, timing and
+        noise and only the overridden sizes change.
+        """
+        for name, value, lo, hi in (("height", height, *HEIGHT_RANGE), ("girth", girth, *GIRTH_RANGE),
+                                    ("limb_girth", limb_girth, *GIRTH_RANGE)):  # fmt: skip
+            if value is not None and not lo <= value <= hi:
+                raise ValueError(f"{name} {value!r} is outside [{lo}, {hi}]")
         h = float(rng.uniform(1.55, 1.95))
+        h = h if height is None else float(height)
         ratios = {k: r * float(np.clip(1 + rng.normal(0, 0.04), 0.92, 1.08)) for k, r in RATIOS.items()}
         dims = {k: r * h for k, r in ratios.items()}
         s = h / STANDARD_HEIGHT
@@ -87,9 +110,9 @@ class Body:
             foot_length=0.075 * h,
             head_offset=off,
             head_radii=head,
-            girth=float(rng.uniform(0.85, 1.2)),
+            girth=_given(girth, float(rng.uniform(0.85, 1.2))),
             belly=float(rng.uniform(0.9, 1.25)),
-            limb_girth=float(rng.uniform(0.9, 1.12)),
+            limb_girth=_given(limb_girth, float(rng.uniform(0.9, 1.12))),
         )
 
     @property

@@ -21,7 +21,7 @@ import dataclasses
 import logging
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 
 import cv2
@@ -172,12 +172,14 @@ class SimulatedRig:
     Kinect v1 sensor model; the room's walls and ceiling stand clear of the cameras).
     ``motion``: a name of :data:`mdcad.sim.motion.MOTIONS`, a ``.bvh`` path, a
     :class:`~mdcad.sim.motion.Motion`, or None for the default. Everything random (body,
-    timing, sensor noise) follows from ``seed``.
+    timing, sensor noise) follows from ``seed``. ``body``: sizes given instead of drawn,
+    ``{"height": m, "girth": f, "limb_girth": f}`` (any of them; see :meth:`Body.random`).
     """
 
     def __init__(self, cameras: int | list[Camera] | str | Path = 2, motion: str | Motion | None = None,
                  seed: int = 0,
-                 sensor: KinectV1Model | None = None, rate_hz: float = CAMERA_RATE):  # fmt: skip
+                 sensor: KinectV1Model | None = None, rate_hz: float = CAMERA_RATE,
+                 body: Mapping[str, float] | None = None):  # fmt: skip
         if isinstance(rate_hz, bool) or not isinstance(rate_hz, (int, float)) or not 0 < rate_hz <= 120:
             raise ConfigError(None, "rate_hz", f"expected a camera rate in (0, 120] Hz, got {rate_hz!r}")
         self.rate_hz = float(rate_hz)
@@ -188,7 +190,15 @@ class SimulatedRig:
         self.motion = motion if isinstance(motion, Motion) else load_motion(motion)
         ss = np.random.SeedSequence(self.seed)
         body_seq, cam_seq = ss.spawn(2)
-        self.body = Body.random(np.random.default_rng(body_seq))
+        body = dict(body or {})
+        unknown = sorted(set(body) - {"height", "girth", "limb_girth"})
+        if unknown:
+            raise ConfigError(None, "body",
+                              f"unknown key(s) {', '.join(unknown)}; known: height, girth, limb_girth")
+        try:
+            self.body = Body.random(np.random.default_rng(body_seq), **body)
+        except ValueError as exc:
+            raise ConfigError(None, "body", str(exc)) from None
         self.actor = Actor(self.body, self.motion)
         self.cameras, self.room = _rig_layout(cameras)
         seqs = cam_seq.spawn(len(self.cameras))
@@ -330,6 +340,7 @@ def simulate(
     seed: int = 0,
     progress: Callable[[int, int], None] | None = None,
     calibration_error: tuple[float, float] | None = None,
+    body: Mapping[str, float] | None = None,
 ) -> Path:
     """Write a simulated recording (format v1) to ``out`` and return its path.
 
@@ -345,7 +356,7 @@ def simulate(
     by ``seed``), while the frames are rendered from the true poses, which simulation.yaml
     records; the tracker then fuses clouds that do not quite meet, as on a real rig.
     """
-    rig = SimulatedRig(cameras=cameras, motion=motion, seed=seed)
+    rig = SimulatedRig(cameras=cameras, motion=motion, seed=seed, body=body)
     written = rig.cameras
     error = None
     if calibration_error is not None:

@@ -1,20 +1,18 @@
 """Body-dimension estimation from the first frames when no ``subject.yaml`` is given.
 
 The paper leaves the subject's parameters theta to manual calibration or "automatic
-shape fitting" (III-B). mdcad estimates them in two steps:
+shape fitting" (III-B). mdcad estimates the height from the fused cloud of a standing
+person: the top of the head is the highest point (the floor is z = 0 in the world frame),
+taken as a high percentile, first from one frame and then as the median over several frames
+so one noisy point does not decide. All dimensions then follow from the standard adult
+proportions (``mdcad.model.subject.RATIOS``), and the shape model's radii scale with the
+height (``mdcad.model.shape.ShapeModel.from_dimensions``).
 
-1. Height from the fused cloud of a standing person: the top of the head is the
-   highest point (the floor is z = 0 in the world frame), taken as a high percentile
-   over several frames so one noisy point does not decide. All dimensions then follow
-   from the standard adult proportions (``mdcad.model.subject.RATIOS``).
-2. Refinement (:func:`refine_scales`): once tracking runs, the segment lengths and the
-   girth are scaled by factors chosen on a small grid to maximise the likelihood of the
-   fitted poses over the collected frames.
+Fitting the radii to the person's girth was tried and is not done: ``docs/tracking.md``
+("Body size") has the measurements.
 """
 
 from __future__ import annotations
-
-from dataclasses import replace
 
 import numpy as np
 
@@ -54,15 +52,3 @@ class HeightEstimator:
 
     def dimensions(self) -> BodyDimensions:
         return dimensions_from_height(float(np.median(self.values)))
-
-
-def scaled_dimensions(base: BodyDimensions, arm: float = 1.0, leg: float = 1.0, torso: float = 1.0,
-                      width: float = 1.0) -> BodyDimensions:
-    """``base`` with arm, leg and torso lengths and the shoulder/hip widths scaled."""
-    return replace(
-        base,
-        upper_arm=base.upper_arm * arm, lower_arm=base.lower_arm * arm,
-        upper_leg=base.upper_leg * leg, lower_leg=base.lower_leg * leg,
-        torso=base.torso * torso,
-        shoulder_width=base.shoulder_width * width, hip_width=base.hip_width * width,
-    )  # fmt: skip
