@@ -356,6 +356,110 @@ def test_walking_backwards_check_leaves_side_steps_alone():
             assert abs(np.cos(searched[0]) + 1.0) < 1e-9  # facing the way it went: 180 degrees
 
 
+def test_walking_backwards_starts_a_race_instead_of_turning_the_track():
+    """The search facing the way the pelvis went does not replace the track: it becomes the
+    rival of a heading race that may not take over for BACKWARDS_RACE_FRAMES frames, and the
+    check waits BACKWARDS_RETRY_S before it searches again (someone who walks backwards for
+    long is not searched every second)."""
+    from mdcad.tracker.tracker import BACKWARDS_RACE_FRAMES, BACKWARDS_RETRY_S
+
+    tr = Tracker(cfg(), CAMS, subject=DIMS)
+    searched, where, when, now = [], [], [], [0.0]
+
+    def search(pts, heading=None):
+        searched.append(heading)
+        where.append(tr.x[:2].copy())
+        when.append(now[0])
+        tr.x = rest_pose(position=tuple(tr.x[0:3]), yaw=heading)
+        return 1.0
+
+    tr.initialise = search
+    tr.x = rest_pose(position=(0.0, 0.0, STAND_Z), yaw=0.0)
+    tr._W = forward_kinematics(tr.x, DIMS).world_to_part()[0]
+    pts = np.zeros((10, 3), np.float32)
+    for k in range(25):  # 0.4 m in 0.8 s straight behind the heading
+        tr.x[0] = -0.5 * k / 30
+        now[0] = k / 30
+        tr._check_walking_backwards(pts, k / 30)
+    assert len(searched) == 1 and abs(np.cos(searched[0]) + 1.0) < 1e-9
+    assert abs(np.cos(tr.x[3]) - 1.0) < 1e-9  # the reported track still faces +x
+    rival = tr._rival
+    assert rival is not None and abs(np.cos(rival["x"][3]) + 1.0) < 1e-9
+    assert rival["min_frames"] == BACKWARDS_RACE_FRAMES and np.allclose(rival["start"], where[0])
+    tr._rival = None  # the race is over, the track kept: walking on backwards
+    for k in range(25, 200):
+        tr.x[0] -= 0.5 / 30
+        now[0] = k / 30
+        tr._check_walking_backwards(pts, k / 30)
+    assert len(searched) > 1 and when[1] - when[0] == pytest.approx(BACKWARDS_RETRY_S, abs=0.04)
+
+
+def test_walking_forwards_wins_a_heading_race_only_by_a_small_margin():
+    """Once the pelvis went WALK_EVIDENCE, the heading that walks forwards wins a race it fits
+    up to WALK_COST_MARGIN worse; the fit decides beyond that (the joint limits make the
+    turned-round pose fit a stride ~10 % worse, whichever way the person walks)."""
+    from mdcad.tracker.tracker import WALK_COST_MARGIN, WALK_EVIDENCE
+
+    tr = Tracker(cfg(), CAMS, subject=DIMS)
+    tr.x = rest_pose(position=(-WALK_EVIDENCE - 0.01, 0.0, STAND_Z), yaw=0.0)  # went -x, faces +x
+    turned = rest_pose(position=tuple(tr.x[0:3]), yaw=np.pi)
+    for worse, leads in ((0.5 * WALK_COST_MARGIN, True), (2.0 * WALK_COST_MARGIN, False)):
+        rival = {"x": turned, "cost": [100.0, 100.0 * (1 + worse)], "start": np.zeros(2)}
+        assert tr._rival_leads(rival) is leads
+    assert WALK_COST_MARGIN <= 0.05
+
+
+def test_a_heading_race_waits_its_minimum_frames_before_switching():
+    tr = Tracker(cfg(redetect_points=0), CAMS, subject=DIMS)
+    tr.x = rest_pose(position=(0.0, 0.0, STAND_Z), yaw=0.0)
+    tr._W = forward_kinematics(tr.x, DIMS).world_to_part()[0]
+    turned = rest_pose(position=(0.0, 0.0, STAND_Z), yaw=np.pi)
+    tr._rival = {"x": turned, "particles": {}, "W": tr._W, "frames": 0, "cost": [0.0, 0.0],
+                 "start": tr.x[:2].copy(), "min_frames": 3}  # fmt: skip
+    tr._track = lambda pts, layers=None: None
+    costs = iter([10.0, 5.0] * 10)  # (main, rival) per frame: the rival fits twice as well
+    tr._costs = lambda x=None, W=None: np.full((1, 1), next(costs))
+    facing = []
+    for _ in range(4):
+        tr._race(np.zeros((10, 3), np.float32), tr.x.copy())
+        facing.append(round(float(np.cos(tr.x[3]))))
+    assert facing == [1, 1, -1, -1]  # frames 1-2 keep the track; from frame 3 on the rival leads
+
+
+def test_a_step_across_both_headings_is_searched_but_kept_only_when_it_fits_better():
+    """Both raced headings moving backwards (the pelvis went across both: someone facing 90
+    degrees from both, or stepping sideways) searches again facing the way it went; the
+    search replaces the two only when it fits better than the better of them."""
+    for found_cost, kept in ((9.0, True), (10.5, False)):
+        tr = Tracker(cfg(redetect_points=0), CAMS, subject=DIMS)
+        tr.x = rest_pose(position=(0.0, -0.3, STAND_Z), yaw=0.1)
+        tr._W = forward_kinematics(tr.x, DIMS).world_to_part()[0]
+        turned = rest_pose(position=(0.0, -0.3, STAND_Z), yaw=np.pi - 0.1)
+        tr._rival = {"x": turned, "particles": {}, "W": tr._W, "frames": 0, "cost": [0.0, 0.0],
+                     "start": np.array([0.0, 0.0])}  # fmt: skip
+        tr._track = lambda pts, layers=None: None
+        state = {"searched": False}
+
+        def search(pts, heading=None, tr=tr, state=state):
+            state["searched"] = heading
+            tr.x = rest_pose(position=tuple(tr.x[0:3]), yaw=heading)
+            tr._rival = None
+            return 1.0
+
+        tr.initialise = search
+        tr._costs = lambda x=None, W=None, state=state, c=found_cost: np.full(
+            (1, 1), c if state["searched"] is not False else 10.0)
+        switches = tr.heading_switches
+        tr._race(np.zeros((10, 3), np.float32), tr.x.copy())
+        assert state["searched"] == pytest.approx(-np.pi / 2)  # the way the pelvis went (-y)
+        if kept:
+            assert tr._rival is None and tr.heading_switches == switches + 1
+            assert tr.x[3] == pytest.approx(-np.pi / 2)
+        else:  # both raced headings stay, the walking evidence counted again from here
+            assert tr.x[3] == pytest.approx(0.1) and tr._rival is not None
+            assert np.allclose(tr._rival["start"], tr.x[:2]) and tr.heading_switches == switches
+
+
 def test_a_re_detected_limb_is_kept_only_when_it_explains_clearly_more():
     """A search from the uniform prior that lands a few nats better than the tracked limb (a
     straight arm's twist half a turn round, a squatting leg folded back) is not taken; one that

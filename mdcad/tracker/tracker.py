@@ -86,7 +86,9 @@ RIVAL_MARGIN = 0.25
 #: Pelvis travel (m) after which the heading race prefers the heading that walks forwards,
 #: unless that heading's fit is worse by more than the margin (a fraction of the cost).
 WALK_EVIDENCE = 0.15
-WALK_COST_MARGIN = 0.10
+WALK_COST_MARGIN = 0.03
+#: The margin by which a heading whose feet point forwards may fit worse and still win.
+FEET_COST_MARGIN = 0.10
 #: A heading race between hypotheses that fit about equally well goes to the one whose feet
 #: (the low points around the ankles) lie this much further forwards on average (m), once
 #: FEET_FRAMES frames have shown both (fewer keep the reported heading, never switch it);
@@ -105,6 +107,12 @@ _KNEES = [DOF_NAMES.index("r_knee"), DOF_NAMES.index("l_knee")]
 #: below this): a side step, or a sideways sway while running, is not walking backwards.
 BACKWARDS_COS = -0.8
 WALK_WINDOW_M = 0.30
+#: Seconds after a walking-backwards race before the next (someone who walks backwards for
+#: long is not raced against the turned-round search all the time).
+BACKWARDS_RETRY_S = 3.0
+#: Frames such a race runs before the search may take over: a fresh search fits its first
+#: frames better than a track does (it is a wider search), whichever way it faces.
+BACKWARDS_RACE_FRAMES = 5
 #: Frames over which the height of an unknown subject is estimated.
 HEIGHT_FRAMES = 15
 #: Crossed legs: the right ankle this far (m) on the left of the left ankle (across the
@@ -228,6 +236,7 @@ class Tracker:
         self._walk: deque = deque()  # (t, pelvis x, y) of the last second
         self._dt_scale = 1.0
         self._rival: dict | None = None
+        self._backwards_retry = -np.inf  # time before which _check_walking_backwards waits
         self._redetect_wait: dict[str, tuple[int, int]] = {}  # limb -> (next frame, backoff)
         self._crossed = 0  # frames in a row with the legs crossed
         self.uncrossings = 0
@@ -787,15 +796,24 @@ class Tracker:
         if np.linalg.norm(step) >= WALK_EVIDENCE:
             facing = [float(np.cos(h[3]) * step[0] + np.sin(h[3]) * step[1]) for h in (self.x, rival["x"])]
             if max(facing) < 0:
-                # both hypotheses walk backwards: search again facing the way the pelvis went
+                # both hypotheses walk backwards: search again facing the way the pelvis went,
+                # kept unless it fits worse than the better of the two by WALK_COST_MARGIN (a
+                # person stepping sideways moves the pelvis across both headings too)
                 heading = float(np.arctan2(step[1], step[0]))
-                log.info("frame %d: both heading hypotheses walk backwards; re-initialising facing %.0f deg",
-                         self.frames, np.degrees(heading))  # fmt: skip
+                kept = {k: v.copy() for k, v in self.particles.items()}
+                saved = (self.x.copy(), kept, self._W, self._rival)
                 self.initialise(pts, heading=heading)
-                self.heading_switches += 1
-                self._rival = None
-                return
-        if self._rival_leads(rival):
+                after = float(self._costs(W=self._W).min(axis=0).sum())
+                if after < min(main_cost, rival_cost):
+                    log.info("frame %d: both heading hypotheses walk backwards; re-initialised facing "
+                             "%.0f deg", self.frames, np.degrees(heading))  # fmt: skip
+                    self.heading_switches += 1
+                    self._rival = None
+                    return
+                self.x, self.particles, self._W, self._rival = saved
+                self.initialisations -= 1
+                rival["start"] = self.x[:2].copy()  # the evidence starts again from here
+        if rival["frames"] >= rival.get("min_frames", 0) and self._rival_leads(rival):
             # the rival leads: it becomes the reported track, the other the rival
             log.info("frame %d: the heading turned by %.0f degrees explains the clouds better; switching",
                      self.frames, np.degrees(abs(rival["x"][3] - self.x[3])))  # fmt: skip
@@ -836,15 +854,18 @@ class Tracker:
             self.x, self._W, self.particles = saved
 
     def _check_walking_backwards(self, pts: np.ndarray, t: float) -> None:
-        """Recover a track turned by 180 degrees: a person whose pelvis went ``WALK_WINDOW_M``
-        or more within the last second while the track faces backwards is searched again
-        facing the way the pelvis went; the new pose is kept unless its fit is worse by more
-        than ``WALK_COST_MARGIN`` (so someone who really walks backwards stays so)."""
+        """Recover a track turned by 180 degrees: when the pelvis went ``WALK_WINDOW_M`` or
+        more within the last second while the track faces backwards, the person is searched
+        again facing the way the pelvis went, and that search is raced against the track as
+        after an initialisation (:meth:`_race`): the heading that walks forwards wins unless
+        its fit over the race is worse by more than ``WALK_COST_MARGIN``, so someone who
+        really walks backwards stays so (the joint limits make the turned-round pose fit a
+        stride worse). After a race, the check waits ``BACKWARDS_RETRY_S`` seconds."""
         hist = self._walk
         hist.append((t, self.x[0], self.x[1]))
         while hist and t - hist[0][0] > 1.0:
             hist.popleft()
-        if len(hist) < 2 or t - hist[0][0] < 0.6:
+        if self._rival is not None or t < self._backwards_retry or len(hist) < 2 or t - hist[0][0] < 0.6:
             return
         step = np.array([hist[-1][1] - hist[0][1], hist[-1][2] - hist[0][2]])
         dist = float(np.linalg.norm(step))
@@ -854,18 +875,17 @@ class Tracker:
         if facing > BACKWARDS_COS:
             return
         saved = (self.x.copy(), {k: v.copy() for k, v in self.particles.items()}, self._W)
-        before = float(self._costs(W=self._W).min(axis=0).sum())
         heading = float(np.arctan2(step[1], step[0]))
         self.initialise(pts, heading=heading)
-        after = float(self._costs(W=self._W).min(axis=0).sum())
+        self._rival = {"x": self.x, "particles": self.particles, "W": self._W, "frames": 0,
+                       "cost": [0.0, 0.0], "start": saved[0][:2].copy(),
+                       "min_frames": BACKWARDS_RACE_FRAMES}  # fmt: skip
+        self.x, self.particles, self._W = saved
         hist.clear()
-        if after <= (1 + WALK_COST_MARGIN) * before:
-            log.info("the track walked backwards for %.2f m; re-initialised facing %.0f deg", dist,
-                     np.degrees(heading))  # fmt: skip
-            self.heading_switches += 1
-        else:
-            self.x, self.particles, self._W = saved
-            self.initialisations -= 1
+        self._backwards_retry = t + BACKWARDS_RETRY_S
+        log.info("frame %d: the track walked backwards for %.2f m; racing it against a search facing "
+                 "%.0f deg",
+                 self.frames, dist, np.degrees(heading))  # fmt: skip
 
     def _rival_leads(self, rival: dict) -> bool:
         """Whether the rival heading should be the reported track now.
@@ -879,40 +899,40 @@ class Tracker:
         still fits the nearly symmetric model facing either way almost equally well)."""
         main_cost, rival_cost = rival["cost"]
 
-        def by_evidence(rival_says: bool, main_says: bool) -> bool | None:
-            """The hypothesis the evidence points at, unless it fits worse by the margin."""
-            if rival_says and rival_cost <= (1 + WALK_COST_MARGIN) * main_cost:
+        def by_evidence(rival_says: bool, main_says: bool, margin: float) -> bool | None:
+            """The hypothesis the evidence points at, unless it fits worse by ``margin``."""
+            if rival_says and rival_cost <= (1 + margin) * main_cost:
                 return True
-            if main_says and main_cost <= (1 + WALK_COST_MARGIN) * rival_cost:
+            if main_says and main_cost <= (1 + margin) * rival_cost:
                 return False
             return None
 
         step = self.x[:2] - rival["start"]
         if np.linalg.norm(step) >= WALK_EVIDENCE:
             facing = [float(np.cos(h[3]) * step[0] + np.sin(h[3]) * step[1]) for h in (self.x, rival["x"])]
-            walked = by_evidence(facing[0] < 0 < facing[1], facing[1] < 0 < facing[0])
+            walked = by_evidence(facing[0] < 0 < facing[1], facing[1] < 0 < facing[0], WALK_COST_MARGIN)
             if walked is not None:
                 return walked
         feet = rival.get("feet")
         if feet is not None and feet[2] >= 1:
             ahead = (feet[1] - feet[0]) / feet[2]  # the rival's feet lie this much further forwards
             if feet[2] >= FEET_FRAMES:
-                stood = by_evidence(ahead > FEET_MARGIN, -ahead > FEET_MARGIN)
+                stood = by_evidence(ahead > FEET_MARGIN, -ahead > FEET_MARGIN, FEET_COST_MARGIN)
                 if stood is not None:
                     return stood
-            elif by_evidence(False, -ahead > FEET_MARGIN) is False:
+            elif by_evidence(False, -ahead > FEET_MARGIN, FEET_COST_MARGIN) is False:
                 return False  # fewer frames than a switch needs, but enough to keep the main
         return rival_cost < main_cost
 
     def _feet_first(self, pts: np.ndarray, hyps: list) -> None:
         """Put first, in the initialisation's ``hyps`` (best fit first), the hypothesis turned
         round from the best whose feet lie ``FEET_MARGIN`` further forwards, if it fits
-        within ``WALK_COST_MARGIN`` and both stand with straight knees (a stride misleads
+        within ``FEET_COST_MARGIN`` and both stand with straight knees (a stride misleads
         the test): the heading race would switch to it a few frames later, the first pose
         now faces the right way."""
         best = hyps[0]
         for i, other in enumerate(hyps[1:], 1):
-            if not _turned_round(other[1], best[1]) or -other[0] > (1 + WALK_COST_MARGIN) * -best[0]:
+            if not _turned_round(other[1], best[1]) or -other[0] > (1 + FEET_COST_MARGIN) * -best[0]:
                 continue
             if not (_straight_legs(best[1]) and _straight_legs(other[1])):
                 return
