@@ -212,3 +212,18 @@ def test_sampling_interpolates_and_wraps():
     mid = m.sample(0.5 / m.fps)
     assert np.allclose(mid, (m.joints[0] + m.joints[1]) / 2)
     assert m.sample(np.array([0.1, 0.2])).shape == (2, 17, 3)
+
+
+def test_a_motion_played_backwards_walks_backwards(tmp_path, monkeypatch):
+    """NAME-backwards plays NAME's loop in reverse: the same poses, the heading as before,
+    and the pelvis moving against it (forwards in the original walk)."""
+    monkeypatch.setenv("MDCAD_MOCAP_DIR", str(tmp_path))
+    fwd, back = load_motion("procedural-walk"), load_motion("procedural-walk-backwards")
+    assert back.name == "procedural-walk-backwards" and back.frames == fwd.frames
+    assert np.array_equal(back.joints, fwd.joints[::-1])
+    for m, sign in ((fwd, 1.0), (back, -1.0)):
+        step = np.diff(m.joints[:, SIM_INDEX["pelvis"], :2], axis=0)
+        along = np.einsum("ij,ij->i", step, _forward(m)[:-1])
+        assert sign * np.median(along) > 0.01  # 0.7 m/s at 30 Hz: 2.3 cm a frame
+    with pytest.raises(ConfigError, match="unknown motion 'moonwalk-backwards'"):
+        load_motion("moonwalk-backwards")

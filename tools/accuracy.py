@@ -2,12 +2,13 @@
 """Accuracy matrix of docs/accuracy.md: simulate, track and evaluate (Table I) per case.
 
     python3 tools/accuracy.py --out work/accuracy [--seeds 201,202,203] [--particles 2000]
-        [--cases matrix|motions|rigs|calibration|bodies|all|circle2,circle1,...] [--jobs 1]
+        [--cases matrix|motions|gaits|rigs|calibration|bodies|all|circle2,circle1,...] [--jobs 1]
 
 Each case is a simulated recording (``mdcad simulate``), tracked with ``mdcad track`` and
 scored with ``mdcad eval``: ``matrix`` (the default) the motion-capture clips of
 ../shared/data/mocap on the default rig; ``motions`` the built-in motions on the spot that
-no clip shows (6 s each); ``rigs`` the 360-degree walk on other camera layouts (written as
+no clip shows (6 s each); ``gaits`` the 360-degree walk walked backwards (the clips played in
+reverse) and the run clip; ``rigs`` the 360-degree walk on other camera layouts (written as
 ``rig-*.yaml`` into the output folder and simulated with ``mdcad simulate --rig``);
 ``calibration`` the walk on the default rig with the second camera's rig.yaml entry off by
 ``CALIBRATION``'s error (``mdcad simulate --calibration-error``); ``bodies`` the walk by people
@@ -63,6 +64,8 @@ CASES = {
     "wave2": ("wave", None, None, []),
     "raise2": ("raise-hands", None, None, []),
     **{m: (f"procedural-{m}", None, 6.0, []) for m in ("kick", "squat", "bow", "punch", "jacks")},
+    "backwards": ("circle-walk-backwards", None, None, []),
+    "run": ("run", None, None, []),
     **{f"rig-{r}": ("circle-walk", r, None, []) for r in RIGS},
     **{c: ("circle-walk", None, None, []) for c in CALIBRATION},
     **{f"body-{b}": ("circle-walk", None, None, []) for b in BODIES},
@@ -71,11 +74,13 @@ CASES = {
 GROUPS = {
     "matrix": ["circle2", "circle2-nosubject", "circle1", "circle1-k1", "wave2", "raise2"],
     "motions": ["kick", "squat", "bow", "punch", "jacks"],
+    "gaits": ["backwards", "run"],
     "rigs": [f"rig-{r}" for r in RIGS],
     "calibration": list(CALIBRATION),
     "bodies": [f"body-{b}{v}" for b in BODIES for v in ("", "-nosubject")],
 }
-GROUPS["all"] = [c for g in ("matrix", "motions", "rigs", "calibration", "bodies") for c in GROUPS[g]]
+GROUPS["all"] = [c for g in ("matrix", "motions", "gaits", "rigs", "calibration", "bodies")
+                 for c in GROUPS[g]]  # fmt: skip
 
 
 def body_of(case: str) -> str | None:
@@ -159,7 +164,7 @@ def main() -> int:
     ap.add_argument("--seeds", default="201,202,203")
     ap.add_argument("--particles", type=int, default=2000)
     ap.add_argument("--cases", default="matrix",
-                    help="case names or groups (matrix, motions, rigs, calibration, bodies, all)")
+                    help="case names or groups (matrix, motions, gaits, rigs, calibration, bodies, all)")
     ap.add_argument("--jobs", type=int, default=1, help="cases run in parallel")
     args = ap.parse_args()
     out = Path(args.out)

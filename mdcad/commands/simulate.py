@@ -19,7 +19,8 @@ def add_arguments(p):
 
     p.add_argument("out", help="output recording directory (created; must be empty or absent)")
     p.add_argument("--motion", default=None, metavar="NAME|FILE.bvh",
-                   help=f"motion: {', '.join(MOTIONS)} or a BVH file (default {DEFAULT_MOTION})")  # fmt: skip
+                   help=f"motion: {', '.join(MOTIONS)} (each also NAME-backwards: played in reverse) "
+                        f"or a BVH file (default {DEFAULT_MOTION})")  # fmt: skip
     p.add_argument("--cameras", type=int, default=None,
                    help="number of simulated Kinect v1 cameras on the default circle (default 2)")
     p.add_argument("--rig", default=None, metavar="RIG.yaml",

@@ -18,6 +18,8 @@ Named motions (:data:`MOTIONS`):
 ``walk``, ``run``   BVH clips played on a treadmill (forward drift removed), looped
 ``wave``            BVH wave-both-hands, played forward then backward (seamless loop)
 ``raise-hands``     BVH raise-up-both-hands, played forward then backward
+``NAME-backwards``  any motion above played in reverse: ``circle-walk-backwards`` walks the
+                    circle backwards (facing as before, stepping the other way)
 =================== ===========================================================================
 
 BVH clips are looked up in ``$MDCAD_MOCAP_DIR`` or else ``<repo>/../shared/data/mocap``.
@@ -49,6 +51,8 @@ from mdcad.sim.skeleton import SIM_INDEX, SIM_JOINTS
 __all__ = [
     "Motion",
     "MOTIONS",
+    "BACKWARDS",
+    "reversed_motion",
     "BVH_CLIPS",
     "DEFAULT_MOTION",
     "load_motion",
@@ -73,6 +77,8 @@ BVH_CLIPS = {
 PROCEDURAL = ("procedural-walk", "procedural-wave", "stand", "procedural-kick", "procedural-squat",
               "procedural-bow", "procedural-punch", "procedural-jacks")  # fmt: skip
 MOTIONS = PROCEDURAL + tuple(BVH_CLIPS)
+#: Suffix of a motion name that plays the motion in reverse (:func:`reversed_motion`).
+BACKWARDS = "-backwards"
 
 #: Radius of the pelvis path of the circle walks (m).
 CIRCLE_RADIUS = 0.95
@@ -285,6 +291,8 @@ def load_motion(spec: str | None = None) -> Motion:
     A named BVH motion whose clip is missing raises :class:`ConfigError` saying where it looked.
     """
     spec = spec or DEFAULT_MOTION
+    if spec.endswith(BACKWARDS) and spec[: -len(BACKWARDS)] in MOTIONS:
+        return reversed_motion(load_motion(spec[: -len(BACKWARDS)]))
     if spec in PROCEDURAL:
         return procedural(spec)
     if spec in BVH_CLIPS:
@@ -304,8 +312,15 @@ def load_motion(spec: str | None = None) -> Motion:
             raise ConfigError(spec, "motion", "BVH file not found")
         return _from_clip(path.stem, path)
     raise ConfigError(
-        None, "motion", f"unknown motion {spec!r} (known: {', '.join(MOTIONS)}, or a .bvh file)"
+        None, "motion",
+        f"unknown motion {spec!r} (known: {', '.join(MOTIONS)}, each also NAME{BACKWARDS}, or a .bvh file)"
     )
+
+
+def reversed_motion(motion: Motion) -> Motion:
+    """``motion`` played backwards in time (a walk becomes walking backwards: the same poses
+    facing the same way, the feet stepping the other way). Still a closed loop."""
+    return Motion(name=motion.name + BACKWARDS, joints=motion.joints[::-1].copy(), fps=motion.fps)
 
 
 # --- procedural motions -----------------------------------------------------------------------
