@@ -109,6 +109,7 @@ fusion:                    # depth -> one segmented person cloud in the world fr
   # person_max_width: 2.2  # horizontal extent at most (arms spread)
   # person_max_bottom: 0.7 # a person's lowest point is below this
   # attach_margin: 0.30    # other clusters within the person's box grown by this join it
+  # view_rescue: 0.30      # points outside a camera's view within this of the person, joined to them, stay (0 = off)
 
 tracker:                   # annealed partitioned particle filter (paper IV)
   # particles: 2000        # particles per partition (the paper used 2000)

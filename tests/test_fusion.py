@@ -497,3 +497,35 @@ def _wall_cluster():
     g = np.stack(np.meshgrid(np.linspace(-0.8, 0.8, 30), [2.9], np.linspace(0.05, 2.5, 40)), -1)
     g = g.reshape(-1, 3)
     return g, np.zeros(len(g), np.int32)
+
+
+def test_a_person_near_a_camera_keeps_what_only_the_other_camera_sees():
+    """1.0 m in front of cam0 the person's legs and head are outside cam0's view, so the
+    working-volume test removes cam1's points of them too; the rescue takes back the points
+    outside a view that are near the person and joined to them, and nothing of the room."""
+    cams = rig(2)
+    people = ((1.6, 0.0),)  # cam0 stands at (2.6, 0, 1.3)
+    rendered = {c.name: render(c, people=people) for c in cams}
+    depths = {k: v[0] for k, v in rendered.items()}
+    labels = {k: v[1] for k, v in rendered.items()}
+    clouds = {}
+    for rescue in (0.0, 0.3):
+        fusion = Fusion(cams, FusionConfig(view_rescue=rescue))
+        clouds[rescue] = fusion.fuse(depths, return_pixels=True)
+    cut, full = clouds[0.0], clouds[0.3]
+    assert cut.points[:, 2].min() > 0.5  # the legs below cam0's view are gone
+    assert full.points[:, 2].min() < 0.1 and full.points[:, 2].max() > 1.65  # feet and head back
+    assert full.extra["rescued"] > 100 and "rescued" not in cut.extra
+    p_cut, r_cut = precision_recall(cut, labels, depths, FusionConfig().stride)
+    p_full, r_full = precision_recall(full, labels, depths, FusionConfig().stride)
+    assert p_full >= 0.99 and p_cut >= 0.99  # no wall, floor or table point joins the person
+    assert r_full > 0.99 and r_cut < 0.98  # the legs are a few per cent of both views' person pixels
+    assert np.sum(full.points[:, 2] < 0.6) > 50 and not np.any(cut.points[:, 2] < 0.6)
+    assert np.all(np.isin(full.camera_ids, [0, 1]))
+
+
+def test_the_rescue_adds_nothing_when_every_camera_sees_the_person(scene2):
+    cams, depths, _ = scene2
+    on = Fusion(cams, FusionConfig()).fuse(depths)
+    off = Fusion(cams, FusionConfig(view_rescue=0.0)).fuse(depths)
+    assert "rescued" not in on.extra and np.array_equal(on.points, off.points)

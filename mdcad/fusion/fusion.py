@@ -145,6 +145,7 @@ class FusionConfig:
     person_max_width: float = 2.2  # horizontal extent at most (arms spread)
     person_max_bottom: float = 0.7  # its lowest point at most this high (reaches towards the floor)
     attach_margin: float = 0.30  # non-person clusters within the person's box grown by this join it
+    view_rescue: float = 0.30  # points outside a view within this of the person's box, joined to it, stay
 
     @property
     def stride(self) -> int:
@@ -171,7 +172,8 @@ class FusionConfig:
             bad("factor", f"must be a perfect square (1, 4, 9, 16, 25, ...), got {self.factor!r}")
         for key in ("voxel_size", "cluster_tolerance", "max_depth", "search_radius", "person_max_height",
                     "person_max_width", "background_margin", "background_k", "min_depth",
-                    "person_min_height", "view_margin", "person_max_bottom", "attach_margin"):  # fmt: skip
+                    "person_min_height", "view_margin", "person_max_bottom", "attach_margin",
+                    "view_rescue"):  # fmt: skip
             v = getattr(self, key)
             positive = key not in (
                 "min_depth",
@@ -180,6 +182,7 @@ class FusionConfig:
                 "background_k",
                 "view_margin",
                 "attach_margin",
+                "view_rescue",
             )
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0 \
                     or (positive and v == 0):  # fmt: skip
@@ -345,11 +348,14 @@ class Fusion:
             log.warning("camera %s: frame skipped: %s", tab.camera.name, reason)
         tab.last_skip = reason
 
-    def camera_points(self, camera: str, depth) -> tuple[np.ndarray, np.ndarray] | None:
+    def camera_points(self, camera: str, depth,
+                      outside: list | None = None) -> tuple[np.ndarray, np.ndarray] | None:
         """World points of one camera's frame after the validity, background and crop stages.
 
         Returns ``(points (n, 3) float32 world m, pixels (n, 2) int32 full-resolution (u, v))``,
-        or ``None`` when the frame is garbage (skipped and counted).
+        or ``None`` when the frame is garbage (skipped and counted). ``outside``: a list to
+        which ``(table, strided depth, mask)`` of the readings that only the working-volume test
+        removed (outside another camera's view) is appended (see :meth:`_rescue`).
         """
         cfg = self.config
         tab = self._tables[camera]
@@ -367,14 +373,24 @@ class Fusion:
             seen = np.ones(d.shape, np.uint8)
             for lo, hi in tab.views:
                 seen += (d >= lo) & (d <= hi)
-            valid &= seen >= self.needed_views
-        z = d[valid].astype(np.float32)
-        pts = tab.rays_world[valid] * z[:, None] + tab.origin
-        pix = tab.pixels[valid]
+            inside = seen >= self.needed_views
+            if outside is not None:  # kept for a rescue near the person (world points made then)
+                outside.append((tab, d, valid & ~inside))
+            valid &= inside
+        tab.skip_run = 0
+        return self._world(tab, d, valid)
+
+    def _world(self, tab: _CamTable, d: np.ndarray, mask: np.ndarray,
+               win: tuple[slice, slice] = (slice(None), slice(None))) -> tuple[np.ndarray, np.ndarray]:
+        """World points and pixels of the strided depth ``d`` under ``mask`` that pass the
+        crops; with ``win``, of that window of the image (``d`` and ``mask`` are the window's)."""
+        cfg = self.config
+        z = d[mask].astype(np.float32)
+        pts = tab.rays_world[win][mask] * z[:, None] + tab.origin
+        pix = tab.pixels[win][mask]
         keep = crop(pts, cfg.floor_height, self._box)
         if cfg.ceiling is not None:
             keep &= pts[:, 2] <= cfg.ceiling
-        tab.skip_run = 0
         return pts[keep], pix[keep]
 
     def fuse(self, frames: Mapping[str, object], t: float = 0.0, seq: int = 0, host_ts: float = 0.0,
@@ -397,6 +413,8 @@ class Fusion:
         if unknown:
             raise KeyError(f"frames of cameras not in the rig: {unknown} (rig: {list(self._tables)})")
         names, parts, pixs, ids, skipped, learning = [], [], [], [], {}, []
+        rescue = cfg.segment and cfg.view_rescue > 0
+        outside: list = []  # (camera index, table, strided depth, mask) for the rescue
         for cam in self._tables:
             if cam not in frames:
                 continue
@@ -407,10 +425,13 @@ class Fusion:
                 self.learn_background(cam, depth)
                 learning.append(cam)
                 continue
-            res = self.camera_points(cam, depth)
+            out: list | None = [] if rescue else None
+            res = self.camera_points(cam, depth, out)
             if res is None:
                 skipped[cam] = self._tables[cam].last_skip
                 continue
+            if out:
+                outside.append((len(names), *out[0]))
             pts, pix = res
             if cfg.method == "voxel":
                 pts = _voxel_centroids(pts, cfg.voxel_size)
@@ -447,6 +468,13 @@ class Fusion:
             else:
                 keep = np.zeros(len(points), bool)
             points, cam_ids, pixels = points[keep], cam_ids[keep], pixels[keep]
+            if people and outside:
+                more = self._rescue(points, outside)
+                if more is not None:
+                    extra["rescued"] = int(len(more[0]))
+                    points = np.concatenate([points, more[0]])
+                    cam_ids = np.concatenate([cam_ids, more[1]])
+                    pixels = np.concatenate([pixels, more[2]])
         # Ids index the contributing cameras; drop cameras left without a point after segmentation.
         present = np.unique(cam_ids)
         if len(present) != len(names):
@@ -463,6 +491,63 @@ class Fusion:
         extra["ms"] = (time.perf_counter() - t0) * 1e3
         return PointCloud(points.astype(np.float32, copy=False), cam_ids.astype(np.uint8), float(t), int(seq),
                           tuple(names), miss, float(host_ts), extra)  # fmt: skip
+
+    def _rescue(self, person: np.ndarray, outside: list) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """The readings outside another camera's view that belong to the person: within
+        ``view_rescue`` (horizontally; at any height) of the box of the person's points
+        ``person`` and connected to them (Euclidean clusters of ``cluster_tolerance``).
+
+        The working-volume test removes the room, but also what of the person one camera
+        sees and another cannot: the feet and head of someone near a camera, whose view cuts
+        them, or a limb beside the body that only one camera of a rig on one side sees. Returns
+        ``(points, camera ids, pixels)`` or None. The depth range of the box in each camera is
+        checked on the image before any point is made, so a room far from the person costs
+        one comparison per pixel.
+        """
+        cfg = self.config
+        m = cfg.view_rescue
+        cols = person.T.copy()  # reductions along the rows of an (n, 3) array are ~8x slower
+        lo, hi = cols.min(axis=1) - m, cols.max(axis=1) + m
+        bottom = -1.0 if cfg.floor_height is None else cfg.floor_height
+        top = hi[2] + 1.0 if cfg.ceiling is None else cfg.ceiling
+        corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (bottom, top)])
+        got_p, got_i, got_x = [], [], []
+        stride = cfg.stride
+        for index, tab, d, mask in outside:
+            cam = tab.camera
+            local = (corners - tab.origin) @ cam.T_world_camera[:3, :3]  # the box in camera axes
+            depth = local[:, 2]  # depth = distance along the optical axis
+            if depth.min() > 0.05:  # the box in front of the camera: only the image rectangle it spans
+                u = cam.fx * local[:, 0] / depth + cam.cx
+                v = cam.fy * local[:, 1] / depth + cam.cy
+                r0, r1 = max(int(v.min()) // stride, 0), int(np.ceil(v.max() / stride)) + 1
+                c0, c1 = max(int(u.min()) // stride, 0), int(np.ceil(u.max() / stride)) + 1
+            else:
+                r0, r1, c0, c1 = 0, mask.shape[0], 0, mask.shape[1]
+            win = (slice(r0, r1), slice(c0, c1))
+            dw = d[win]
+            zw = tab.rays_world[win][..., 2] * dw + tab.origin[2]  # height, so the floor goes first
+            near = mask[win] & (dw >= depth.min()) & (dw <= depth.max()) & (zw > bottom) & (zw <= top)
+            if not near.any():
+                continue
+            pts, pix = self._world(tab, dw, near, win)
+            box = np.all((pts[:, :2] >= lo[:2]) & (pts[:, :2] <= hi[:2]), axis=1)
+            if box.any():
+                pts, pix = pts[box], pix[box]
+                if cfg.method == "voxel":
+                    pts = _voxel_centroids(pts, cfg.voxel_size)
+                    pix = np.zeros((len(pts), 2), np.int32)
+                got_p.append(pts)
+                got_x.append(pix)
+                got_i.append(np.full(len(pts), index, np.uint8))
+        if not got_p:
+            return None
+        cand = np.concatenate(got_p)
+        labels, _ = euclidean_clusters(np.concatenate([person, cand]), cfg.cluster_tolerance, 1)
+        joined = np.isin(labels[len(person):], np.unique(labels[: len(person)]))
+        if not joined.any():
+            return None
+        return cand[joined], np.concatenate(got_i)[joined], np.concatenate(got_x)[joined]
 
     def fuse_group(self, group, return_pixels: bool = False) -> PointCloud:
         """Fuse a :class:`~mdcad.fusion.grouping.FrameGroup` (its ``t``, ``seq``, ``missing``)."""
