@@ -42,6 +42,8 @@ RIGS = {
     "low": [(200, 2.4, 0.8), (350, 2.4, 0.8)],  # table height, both on one side of the walk
     "ninety": [(225, 2.6, 1.2), (315, 2.6, 1.2)],  # two cameras a quarter turn apart
     "uneven3": [(0, 2.6, 1.0), (100, 3.3, 1.8), (220, 2.9, 2.4)],
+    "near": [(225, 2.0, 1.0), (45, 2.0, 1.0)],  # a small room: the walk passes 1.1 m from each camera
+    "near3": [(0, 2.2, 1.1), (120, 2.2, 1.1), (240, 2.2, 1.1)],
 }
 
 #: Calibration errors (degrees, metres) of the second camera in rig.yaml (the frames are
