@@ -187,6 +187,13 @@ def test_motions_on_the_spot_do_what_they_are_named():
     feet_apart = np.linalg.norm(ankles[:, 0] - ankles[:, 1], axis=1)
     assert wrist_up.max() > 0.7 and wrist_up.min() < 0  # hands over the head and down by the sides
     assert np.ptp(feet_apart) > 0.3
+    side = load_motion("procedural-sidestep")
+    pelvis = _turned_back(side.joints[:, SIM_INDEX["pelvis"]], heading(side.joints))
+    # the pelvis goes 0.3 m to the subject's left and right, not forwards or backwards
+    assert np.ptp(pelvis[:, 1]) > 0.55 and np.ptp(pelvis[:, 0]) < 0.05
+    ankles = side.joints[:, [SIM_INDEX["rankle"], SIM_INDEX["lankle"]]]
+    apart = np.linalg.norm(ankles[:, 0] - ankles[:, 1], axis=1)
+    assert np.ptp(apart) > 0.1  # the legs open and close
 
 
 def test_default_motion_is_the_procedural_circle_walk(tmp_path, monkeypatch):

@@ -409,6 +409,34 @@ def test_walking_forwards_wins_a_heading_race_only_by_a_small_margin():
     assert WALK_COST_MARGIN <= 0.05
 
 
+def test_a_side_step_is_no_walking_evidence_and_its_frames_show_the_feet():
+    """A step 74 degrees off the heading (a side step with a small forwards part) leaves the
+    heading race to the fit; a frame whose pelvis moved 3 cm across the heading counts as
+    standing for the feet cue, one that moved 3 cm along it does not."""
+    tr = Tracker(cfg(redetect_points=0), CAMS, subject=DIMS)
+    tr.x = rest_pose(position=(-0.046, 0.161, STAND_Z), yaw=0.0)
+    turned = rest_pose(position=tuple(tr.x[0:3]), yaw=np.pi)
+    rival = {"x": turned, "cost": [100.0, 101.5], "start": np.zeros(2)}
+    assert not tr._rival_leads(rival)  # the turned heading "walks forwards" a little: no evidence
+    tr.x[0:2] = (-0.16, 0.05)  # 17 degrees off straight behind: walking backwards, evidence
+    rival["x"] = rest_pose(position=tuple(tr.x[0:3]), yaw=np.pi)
+    assert tr._rival_leads(rival)
+    for move, counted in (((0.0, 0.03), 1), ((0.03, 0.0), 0)):
+        tr.x = rest_pose(position=(0.0, 0.0, STAND_Z), yaw=0.0)
+        tr._W = forward_kinematics(tr.x, DIMS).world_to_part()[0]
+        before = tr.x.copy()
+        before[0:2] -= move
+        turned = rest_pose(position=(0.0, 0.0, STAND_Z), yaw=np.pi)
+        tr._rival = {"x": turned, "particles": {}, "W": tr._W, "frames": 0, "cost": [0.0, 0.0],
+                     "start": np.zeros(2)}  # fmt: skip
+        tr._track = lambda pts, layers=None: None
+        tr._costs = lambda x=None, W=None: np.full((1, 1), 10.0)
+        tr._feet_forward = lambda pts, x: 0.05 * np.cos(x[3])
+        rival = tr._rival  # its track does not move (the tracking is stubbed): only the main's step counts
+        tr._race(np.zeros((10, 3), np.float32), before)
+        assert rival.get("feet", [0, 0, 0])[2] == counted, move
+
+
 def test_a_heading_race_waits_its_minimum_frames_before_switching():
     tr = Tracker(cfg(redetect_points=0), CAMS, subject=DIMS)
     tr.x = rest_pose(position=(0.0, 0.0, STAND_Z), yaw=0.0)

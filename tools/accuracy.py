@@ -65,7 +65,7 @@ CASES = {
     "circle1-k1": ("circle-walk", None, None, ["--cameras", "k1"]),
     "wave2": ("wave", None, None, []),
     "raise2": ("raise-hands", None, None, []),
-    **{m: (f"procedural-{m}", None, 6.0, []) for m in ("kick", "squat", "bow", "punch", "jacks")},
+    **{m: (f"procedural-{m}", None, 6.0, []) for m in ("kick", "squat", "bow", "punch", "jacks", "sidestep")},
     "backwards": ("circle-walk-backwards", None, None, []),
     "run": ("run", None, None, []),
     **{f"rig-{r}": ("circle-walk", r, None, []) for r in RIGS},
@@ -75,7 +75,7 @@ CASES = {
 }
 GROUPS = {
     "matrix": ["circle2", "circle2-nosubject", "circle1", "circle1-k1", "wave2", "raise2"],
-    "motions": ["kick", "squat", "bow", "punch", "jacks"],
+    "motions": ["kick", "squat", "bow", "punch", "jacks", "sidestep"],
     "gaits": ["backwards", "run"],
     "rigs": [f"rig-{r}" for r in RIGS],
     "calibration": list(CALIBRATION),

@@ -75,7 +75,7 @@ BVH_CLIPS = {
     "circle-walk": "dataset-2_walk-turn-left_normal_001.bvh",
 }
 PROCEDURAL = ("procedural-walk", "procedural-wave", "stand", "procedural-kick", "procedural-squat",
-              "procedural-bow", "procedural-punch", "procedural-jacks")  # fmt: skip
+              "procedural-bow", "procedural-punch", "procedural-jacks", "procedural-sidestep")  # fmt: skip
 MOTIONS = PROCEDURAL + tuple(BVH_CLIPS)
 #: Suffix of a motion name that plays the motion in reverse (:func:`reversed_motion`).
 BACKWARDS = "-backwards"
@@ -403,9 +403,10 @@ def procedural(name: str, fps: float = 30.0) -> Motion:
 
 #: Motions on the spot that none of the named clips shows (each turns once per 12 s loop, so
 #: that both cameras see every side): a front kick of each leg in turn, squats with the feet
-#: planted, bows from the hips, punches of each arm in turn from a guard, jumping jacks.
+#: planted, bows from the hips, punches of each arm in turn from a guard, jumping jacks, side
+#: steps to the left and right.
 _ON_THE_SPOT = ("procedural-kick", "procedural-squat", "procedural-bow", "procedural-punch",
-                "procedural-jacks")  # fmt: skip
+                "procedural-jacks", "procedural-sidestep")  # fmt: skip
 
 
 def _bump(u):
@@ -464,6 +465,20 @@ def _on_the_spot(name: str, fps: float) -> np.ndarray:
         x[:, 14] = x[:, 18] = d(10)
         x[:, 17] = x[:, 21] = d(20)
         x[:, 2] = 0.93
+    elif name == "procedural-sidestep":  # side steps: 0.6 m to the left and back every 3 s
+        side = 0.3 * np.sin(2 * np.pi * t / 3.0)  # along the subject's left
+        x[:, 0] -= side * np.sin(x[:, 3])
+        x[:, 1] += side * np.cos(x[:, 3])
+        # four steps each way: the leading leg opens, the other closes to it
+        u = (t % 0.75) / 0.75
+        lead_left = np.cos(2 * np.pi * t / 3.0) > 0  # moving to the left
+        open_ = _bump(u / 0.5) * d(18)
+        close = _bump((u - 0.5) / 0.5) * d(10)
+        x[:, 19] = np.where(lead_left, open_, close)  # left hip abduction
+        x[:, 15] = np.where(lead_left, close, open_)  # right hip abduction
+        x[:, 17] = x[:, 21] = d(15)
+        x[:, 2] = 0.94 - 0.02 * _bump(u)
+        x[:, 7] = x[:, 11] = d(20)
     elif name == "procedural-jacks":  # 1.2 s per jumping jack
         b = _bump((t % 1.2) / 1.2)
         x[:, 7] = x[:, 11] = d(10) + d(150) * b

@@ -87,6 +87,8 @@ RIVAL_MARGIN = 0.25
 #: unless that heading's fit is worse by more than the margin (a fraction of the cost).
 WALK_EVIDENCE = 0.15
 WALK_COST_MARGIN = 0.03
+#: ...and only when the pelvis went within 60 degrees of the heading's axis (this cosine).
+WALK_ALONG_COS = 0.5
 #: The margin by which a heading whose feet point forwards may fit worse and still win.
 FEET_COST_MARGIN = 0.10
 #: A heading race between hypotheses that fit about equally well goes to the one whose feet
@@ -95,8 +97,9 @@ FEET_COST_MARGIN = 0.10
 #: the same margin picks the first pose of someone standing (``Tracker._feet_first``).
 FEET_MARGIN = 0.03
 FEET_FRAMES = 3
-#: A frame shows the feet of someone standing when the pelvis moved less than this (m) since
-#: the last frame and both knees are bent less than this (rad).
+#: A frame shows the feet of someone standing when the pelvis moved less than this (m) along
+#: the heading since the last frame (side steps allowed) and both knees are bent less than
+#: this (rad).
 STILL_STEP_M = 0.02
 STRAIGHT_KNEE = 0.35
 #: The knee DOF of the state vector (``DOF_NAMES``: r_knee, l_knee).
@@ -140,6 +143,11 @@ def _other_parts_costs(C: np.ndarray, head: np.ndarray, names) -> dict:
                 np.minimum(base, own[other], out=base)
         out[name] = base
     return out
+
+
+def _along(x: np.ndarray, v: np.ndarray) -> float:
+    """The component of the horizontal vector ``v`` along the heading of pose ``x``."""
+    return float(np.cos(x[3]) * v[0] + np.sin(x[3]) * v[1])
 
 
 def _straight_legs(x: np.ndarray) -> bool:
@@ -781,9 +789,11 @@ class Tracker:
         rival["cost"][0] += main_cost
         rival["cost"][1] += rival_cost
         rival["frames"] += 1
-        # the feet tell the heading only while the person stands (a stride's feet and knees
-        # mislead it): both hypotheses' pelvis nearly still since the last frame, legs straight
-        still = all(np.linalg.norm(h[0:2] - p[0:2]) < STILL_STEP_M and _straight_legs(h)
+        # the feet tell the heading only while the person does not stride (a stride's feet and
+        # knees mislead it): both hypotheses' pelvis nearly still along its heading since the
+        # last frame (a side step moves across it and leaves the feet pointing forwards), legs
+        # straight
+        still = all(abs(_along(h, h[0:2] - p[0:2])) < STILL_STEP_M and _straight_legs(h)
                     for h, p in ((self.x, before), (rival["x"], rival_before)))  # fmt: skip
         if still:
             f_main, f_rival = self._feet_forward(pts, self.x), self._feet_forward(pts, rival["x"])
@@ -908,11 +918,15 @@ class Tracker:
             return None
 
         step = self.x[:2] - rival["start"]
-        if np.linalg.norm(step) >= WALK_EVIDENCE:
-            facing = [float(np.cos(h[3]) * step[0] + np.sin(h[3]) * step[1]) for h in (self.x, rival["x"])]
-            walked = by_evidence(facing[0] < 0 < facing[1], facing[1] < 0 < facing[0], WALK_COST_MARGIN)
-            if walked is not None:
-                return walked
+        dist = float(np.linalg.norm(step))
+        if dist >= WALK_EVIDENCE:
+            facing = [_along(h, step) / dist for h in (self.x, rival["x"])]
+            # walking tells the heading only along it: a side step has a small forwards part
+            # for one heading or the other, whichever way the person faces
+            if max(abs(f) for f in facing) >= WALK_ALONG_COS:
+                walked = by_evidence(facing[0] < 0 < facing[1], facing[1] < 0 < facing[0], WALK_COST_MARGIN)
+                if walked is not None:
+                    return walked
         feet = rival.get("feet")
         if feet is not None and feet[2] >= 1:
             ahead = (feet[1] - feet[0]) / feet[2]  # the rival's feet lie this much further forwards
