@@ -841,9 +841,9 @@ def _by_parts(rows: list[dict]) -> list[dict]:
 
 # ---------------------------------------------------------------------------------- latency
 def _free_udp_port(host: str = "127.0.0.1") -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind((host, 0))
-        return int(s.getsockname()[1])
+    from mdcad.server.client import free_udp_port
+
+    return free_udp_port(host)
 
 
 def _proc_cpu_s(pid: int) -> float | None:

@@ -21,7 +21,7 @@ from mdcad.fusion.grouping import FrameGrouper
 from mdcad.geometry import Camera
 from mdcad.sensors.base import Frame, Source
 from mdcad.server import protocol as P
-from mdcad.server.client import PoseClient
+from mdcad.server.client import PoseClient, free_udp_port
 from mdcad.server.daemon import Daemon, PipelineParts
 from mdcad.tracker.pose import PoseEstimate
 
@@ -261,11 +261,7 @@ def test_reload_keeps_old_config_on_error(tmp_path):
 
 # ------------------------------------------------------------------------------ subprocess
 def _free_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
+    return free_udp_port("127.0.0.1")
 
 
 def _env():

@@ -32,3 +32,32 @@ def test_soak_60_seconds():
     assert r["seq_gaps_in_window"] <= r["policy_drops"] + r["seq_gap_slack"], r
     assert r["exit_status"] == 0 and r["stop_s"] <= 2.0, r
     assert soak.verdict(r) == []
+
+
+def test_a_port_taken_before_the_daemon_binds_it_is_tried_again(monkeypatch):
+    """free_port's port is free when asked, not reserved: a daemon that finds it taken exits
+    ("Address already in use") and the soak starts it again on another port, instead of
+    waiting two minutes for a handshake nobody answers."""
+    import socket
+
+    taken = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    taken.bind(("127.0.0.1", 0))
+    busy = taken.getsockname()[1]
+    ports = iter([busy, soak.free_port()])
+    monkeypatch.setattr(soak, "free_port", lambda: next(ports))
+    said = []
+    try:
+        r = soak.run_soak(2.0, warmup_s=0.5, sample_s=0.5, config_text=soak.CHEAP_CONFIG, log=said.append)
+    finally:
+        taken.close()
+    assert any("was taken before the daemon bound it" in s for s in said)
+    assert r["port"] != busy
+    assert r["poses"] > 0 and r["exit_status"] == 0
+
+
+def test_free_ports_lie_outside_the_kernels_ephemeral_range():
+    from mdcad.server.client import _ephemeral_range, free_udp_port
+
+    lo, hi = _ephemeral_range()
+    ports = {free_udp_port() for _ in range(20)}
+    assert all(not lo <= p <= hi for p in ports) and len(ports) > 10

@@ -39,6 +39,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from mdcad.server import protocol as P  # noqa: E402
+from mdcad.server.client import free_udp_port  # noqa: E402
 
 __all__ = [
     "gap_slack",
@@ -54,13 +55,23 @@ __all__ = [
 SCHEMA_PATH = ROOT / "schema" / "protocol-v1.json"
 
 
+class DaemonExited(RuntimeError):
+    """The daemon exited before it answered (``status``: its exit status)."""
+
+    def __init__(self, status: int):
+        super().__init__(f"the daemon exited with status {status} before it answered the handshake")
+        self.status = status
+
+
+#: How often a daemon that lost its free port to another socket before it bound it is started
+#: again on another one (free_port's port is free when asked, not reserved).
+PORT_TRIES = 3
+
+
 def free_port() -> int:
-    """A UDP port on 127.0.0.1 that is free now."""
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
+    """A UDP port on 127.0.0.1 that is free now, outside the kernel's ephemeral range
+    (:func:`mdcad.server.client.free_udp_port`)."""
+    return free_udp_port("127.0.0.1")
 
 
 def proc_rss_kb(pid: int) -> int:
@@ -159,10 +170,13 @@ class Subscriber:
             self.invalid.append(f"{why}: {data[:80]!r}")
         return msg
 
-    def handshake(self, timeout: float = 60.0) -> None:
-        """Padded WATCH -> VERSION + CHALLENGE -> WATCH with the cookie (retried until ``timeout``)."""
+    def handshake(self, timeout: float = 60.0, proc: subprocess.Popen | None = None) -> None:
+        """Padded WATCH -> VERSION + CHALLENGE -> WATCH with the cookie (retried until ``timeout``;
+        :class:`DaemonExited` at once when the daemon ``proc`` has exited)."""
         end = time.monotonic() + timeout
         while time.monotonic() < end:
+            if proc is not None and proc.poll() is not None:
+                raise DaemonExited(proc.returncode)
             self.sock.sendto(P.watch_request(), self.addr)
             t_try = time.monotonic() + 1.0
             while time.monotonic() < t_try:
@@ -285,21 +299,40 @@ def run_soak(
         warmup_s = min(120.0, 0.2 * seconds)
     tmp = tempfile.mkdtemp(prefix="mdcad-soak-")
     notify = NotifySocket(tmp)
-    port = free_port()
-    cmd = [sys.executable, "-m", "mdcad", "run", "--port", str(port)]
+    extra = []
     if config_text:
         cfg = Path(tmp) / "mdcad.yaml"
         cfg.write_text(config_text)
-        cmd += ["--config", str(cfg)]
-    errlog = open(Path(tmp) / "daemon.log", "wb")
-    proc = subprocess.Popen(cmd, env=daemon_env(notify.path, watchdog_usec), stdout=subprocess.DEVNULL,
-                            stderr=errlog)  # fmt: skip
-    sub = Subscriber(port, validator=validator)
+        extra = ["--config", str(cfg)]
+    log_path = Path(tmp) / "daemon.log"
+    for attempt in range(1, PORT_TRIES + 1):
+        port = free_port()
+        cmd = [sys.executable, "-m", "mdcad", "run", "--port", str(port), *extra]
+        errlog = open(log_path, "wb")
+        proc = subprocess.Popen(cmd, env=daemon_env(notify.path, watchdog_usec), stdout=subprocess.DEVNULL,
+                                stderr=errlog)  # fmt: skip
+        sub = Subscriber(port, validator=validator)
+        t_start = time.monotonic()
+        try:
+            sub.handshake(timeout=120.0, proc=proc)
+            break
+        except RuntimeError as exc:
+            if not isinstance(exc, DaemonExited):  # alive but silent: stop it, and say so
+                proc.kill()
+                proc.wait()
+                errlog.close()
+                sub.close()
+                raise
+            errlog.close()
+            sub.close()
+            text = log_path.read_text(errors="replace")
+            if "Address already in use" in text and attempt < PORT_TRIES:
+                log(f"  port {port} was taken before the daemon bound it; again on another")
+                continue
+            raise RuntimeError(f"{exc}; its log: {text[-1500:]}") from None
     samples: list[tuple[float, int, int]] = []
     out: dict = {"seconds": seconds, "warmup_s": warmup_s, "port": port, "watchdog_usec": watchdog_usec}
     try:
-        t_start = time.monotonic()
-        sub.handshake(timeout=120.0)
         out["handshake_s"] = round(time.monotonic() - t_start, 2)
         # the first pose marks the start of the run proper
         while sub.poses == 0 and time.monotonic() - t_start < 180.0:

@@ -21,7 +21,44 @@ from collections.abc import Iterator
 from mdcad.errors import MdcadError, ProtocolError
 from mdcad.server import protocol as P
 
-__all__ = ["PoseClient", "query_status"]
+__all__ = ["PoseClient", "query_status", "free_udp_port"]
+
+#: Used when the kernel's ephemeral range cannot be read (Linux's default).
+_EPHEMERAL = (32768, 60999)
+
+
+def _ephemeral_range() -> tuple[int, int]:
+    try:
+        lo, hi = (int(v) for v in open("/proc/sys/net/ipv4/ip_local_port_range").read().split())
+        return lo, hi
+    except (OSError, ValueError):
+        return _EPHEMERAL
+
+
+def free_udp_port(host: str = "127.0.0.1", rng=None) -> int:
+    """A UDP port on ``host`` that is free now, for a daemon started next (tests, benchmarks).
+
+    Taken below the kernel's ephemeral range: a port the kernel hands out (binding port 0, or
+    a client's first ``sendto``) can go to any other socket before the daemon binds it, and once
+    did (the daemon then exits with "Address already in use"); a port outside that range is only
+    taken by someone asking for it by number.
+    """
+    import random
+
+    rng = rng or random.Random()
+    lo, _ = _ephemeral_range()
+    low = 20000 if lo > 21000 else 1024
+    for _ in range(64):
+        port = rng.randrange(low, max(low + 1, lo))
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            try:
+                s.bind((host, port))
+            except OSError:
+                continue
+            return port
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:  # all tried were taken: the kernel's
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
 
 
 class PoseClient:
