@@ -840,12 +840,6 @@ def _by_parts(rows: list[dict]) -> list[dict]:
 
 
 # ---------------------------------------------------------------------------------- latency
-def _free_udp_port(host: str = "127.0.0.1") -> int:
-    from mdcad.server.client import free_udp_port
-
-    return free_udp_port(host)
-
-
 def _proc_cpu_s(pid: int) -> float | None:
     """user + system CPU seconds of a process (all threads), from /proc/<pid>/stat."""
     try:
@@ -887,8 +881,9 @@ def measure_latency(
     """
     from mdcad.errors import ProtocolError
     from mdcad.server import protocol as P
+    from mdcad.server.client import free_udp_port
 
-    port = _free_udp_port()
+    port = free_udp_port()
     cmd = [python, "-m", "mdcad", "run", "--host", "127.0.0.1", "--port", str(port)]
     if config:
         cmd += ["--config", str(config)]

@@ -260,10 +260,6 @@ def test_reload_keeps_old_config_on_error(tmp_path):
 
 
 # ------------------------------------------------------------------------------ subprocess
-def _free_port() -> int:
-    return free_udp_port("127.0.0.1")
-
-
 def _env():
     env = dict(os.environ)
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
@@ -319,7 +315,7 @@ def test_end_to_end_simulated_rig(tmp_path):
         f"simulation: {{cameras: 2, motion: {E2E_MOTION}, seed: {E2E_SEED}}}\n"
         "tracker: {particles: 1000, max_points: 1500}\n"
     )
-    port = _free_port()
+    port = free_udp_port()
     proc = subprocess.Popen(
         [sys.executable, "-m", "mdcad", "run", "--config", str(cfg), "--port", str(port)],
         env=_env(),
@@ -386,7 +382,7 @@ def test_sighup_and_sigterm_on_the_simulated_rig(tmp_path):
     SIGTERM while it tracks exits 0 within 2 s."""
     cfg = tmp_path / "mdcad.yaml"
     cfg.write_text("server:\n  lease_s: 10\n")
-    port = _free_port()
+    port = free_udp_port()
     proc = subprocess.Popen(
         [sys.executable, "-m", "mdcad", "run", "--config", str(cfg), "--port", str(port)],
         env=_env(),

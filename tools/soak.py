@@ -317,14 +317,12 @@ def run_soak(
             sub.handshake(timeout=120.0, proc=proc)
             break
         except RuntimeError as exc:
+            errlog.close()
+            sub.close()
             if not isinstance(exc, DaemonExited):  # alive but silent: stop it, and say so
                 proc.kill()
                 proc.wait()
-                errlog.close()
-                sub.close()
                 raise
-            errlog.close()
-            sub.close()
             text = log_path.read_text(errors="replace")
             if "Address already in use" in text and attempt < PORT_TRIES:
                 log(f"  port {port} was taken before the daemon bound it; again on another")

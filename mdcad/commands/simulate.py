@@ -70,13 +70,12 @@ def run(args) -> int:
             raise ConfigError(None, "--calibration-error",
                               f"expected DEG,M (e.g. 0.5,0.01), got {args.calibration_error!r}") from None
         error = (deg, metres)
-    from mdcad.sim.body import GIRTH_RANGE, HEIGHT_RANGE
+    from mdcad.sim.body import size_problem
 
     body = {}
     if args.height is not None:
-        if not HEIGHT_RANGE[0] <= args.height <= HEIGHT_RANGE[1]:
-            lo, hi = HEIGHT_RANGE
-            raise ConfigError(None, "--height", f"expected {lo}-{hi} m, got {args.height}")
+        if problem := size_problem("height", args.height):
+            raise ConfigError(None, "--height", problem)
         body["height"] = args.height
     if args.girth is not None:
         try:
@@ -86,10 +85,10 @@ def run(args) -> int:
         except ValueError:
             raise ConfigError(None, "--girth",
                               f"expected TRUNK or TRUNK,LIMBS (e.g. 1.3,1.1), got {args.girth!r}") from None
-        if not all(GIRTH_RANGE[0] <= v <= GIRTH_RANGE[1] for v in g):
-            lo, hi = GIRTH_RANGE
-            raise ConfigError(None, "--girth", f"expected factors in {lo}-{hi}, got {args.girth}")
         body["girth"], body["limb_girth"] = g[0], g[-1]
+        for name in ("girth", "limb_girth"):
+            if problem := size_problem(name, body[name]):
+                raise ConfigError(None, "--girth", problem)
     simulate(out, motion=args.motion, cameras=cameras, seconds=args.seconds, seed=args.seed,
              progress=progress, calibration_error=error, body=body)  # fmt: skip
     if show:

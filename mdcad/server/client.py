@@ -14,6 +14,7 @@ datagram arrived for a lease.
 
 from __future__ import annotations
 
+import random
 import socket
 import time
 from collections.abc import Iterator
@@ -35,7 +36,7 @@ def _ephemeral_range() -> tuple[int, int]:
         return _EPHEMERAL
 
 
-def free_udp_port(host: str = "127.0.0.1", rng=None) -> int:
+def free_udp_port(host: str = "127.0.0.1") -> int:
     """A UDP port on ``host`` that is free now, for a daemon started next (tests, benchmarks).
 
     Taken below the kernel's ephemeral range: a port the kernel hands out (binding port 0, or
@@ -43,13 +44,10 @@ def free_udp_port(host: str = "127.0.0.1", rng=None) -> int:
     did (the daemon then exits with "Address already in use"); a port outside that range is only
     taken by someone asking for it by number.
     """
-    import random
-
-    rng = rng or random.Random()
     lo, _ = _ephemeral_range()
     low = 20000 if lo > 21000 else 1024
     for _ in range(64):
-        port = rng.randrange(low, max(low + 1, lo))
+        port = random.randrange(low, max(low + 1, lo))
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             try:
                 s.bind((host, port))

@@ -31,6 +31,14 @@ J = SIM_INDEX
 #: standard adult's radii): a small child to a very tall adult, a thin to a heavy build.
 HEIGHT_RANGE = (0.9, 2.3)
 GIRTH_RANGE = (0.6, 1.8)
+_SIZE_RANGES = {"height": HEIGHT_RANGE, "girth": GIRTH_RANGE, "limb_girth": GIRTH_RANGE}
+
+
+def size_problem(name: str, value: float) -> str | None:
+    """Why ``value`` cannot be the ``name`` size (``height``, ``girth``, ``limb_girth``) of
+    :meth:`Body.random`, or None when it can."""
+    lo, hi = _SIZE_RANGES[name]
+    return None if lo <= value <= hi else f"{name} {value!r} is outside [{lo}, {hi}]"
 
 
 def _given(value: float | None, drawn: float) -> float:
@@ -81,10 +89,10 @@ class Body:
         (the same numbers are taken from ``rng``), so a seed keeps its proportions, timing and
         noise and only the overridden sizes change.
         """
-        for name, value, lo, hi in (("height", height, *HEIGHT_RANGE), ("girth", girth, *GIRTH_RANGE),
-                                    ("limb_girth", limb_girth, *GIRTH_RANGE)):  # fmt: skip
-            if value is not None and not lo <= value <= hi:
-                raise ValueError(f"{name} {value!r} is outside [{lo}, {hi}]")
+        for name, value in (("height", height), ("girth", girth), ("limb_girth", limb_girth)):
+            problem = None if value is None else size_problem(name, value)
+            if problem:
+                raise ValueError(problem)
         h = float(rng.uniform(1.55, 1.95))
         h = h if height is None else float(height)
         ratios = {k: r * float(np.clip(1 + rng.normal(0, 0.04), 0.92, 1.08)) for k, r in RATIOS.items()}

@@ -469,12 +469,9 @@ class Tracker:
         R_t, pelvis = torso_frame(x[None, 0:6])
         C = self._costs(W=W)
         head = self._head_cost(pts, x)
-        bases, costs_of = _other_parts_costs(C, head, LIMBS), C
         for name in LIMBS:
             dof = list(PARTITIONS[name])
-            if costs_of is not C:  # a limb before was re-found: the costs changed
-                bases, costs_of = _other_parts_costs(C, head, LIMBS), C
-            base = bases[name]
+            base = _other_parts_costs(C, head, (name,))[name]  # C as a limb re-found before left it
             root, wide = self._limb_reach(name, pts, base, R_t, pelvis)
             P, C = self._redetect_limb(name, x, W, C, head, base, wide, self.particles[name], LOWER[dof],
                                        UPPER[dof], R_t[0], root)  # fmt: skip
@@ -804,11 +801,11 @@ class Tracker:
                 feet[2] += 1
         step = self.x[:2] - rival["start"]
         if np.linalg.norm(step) >= WALK_EVIDENCE:
-            facing = [float(np.cos(h[3]) * step[0] + np.sin(h[3]) * step[1]) for h in (self.x, rival["x"])]
+            facing = [_along(h, step) for h in (self.x, rival["x"])]
             if max(facing) < 0:
                 # both hypotheses walk backwards: search again facing the way the pelvis went,
-                # kept unless it fits worse than the better of the two by WALK_COST_MARGIN (a
-                # person stepping sideways moves the pelvis across both headings too)
+                # kept only if it fits better than the better of the two (a person stepping
+                # sideways moves the pelvis across both headings too)
                 heading = float(np.arctan2(step[1], step[0]))
                 kept = {k: v.copy() for k, v in self.particles.items()}
                 saved = (self.x.copy(), kept, self._W, self._rival)
@@ -881,7 +878,7 @@ class Tracker:
         dist = float(np.linalg.norm(step))
         if dist < WALK_WINDOW_M:
             return
-        facing = float(np.cos(self.x[3]) * step[0] + np.sin(self.x[3]) * step[1]) / dist
+        facing = _along(self.x, step) / dist
         if facing > BACKWARDS_COS:
             return
         saved = (self.x.copy(), {k: v.copy() for k, v in self.particles.items()}, self._W)
