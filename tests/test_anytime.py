@@ -194,6 +194,100 @@ def test_t_strictly_increases_with_seq_when_the_cameras_clocks_disagree():
     # cameras' arrival order at start-up: on a quiet machine often none does, so it is not asserted
 
 
+class ScriptedGrouper:
+    """TEST DOUBLE: hands out the given groups one by one, nothing newer meanwhile."""
+
+    def __init__(self, groups):
+        self.groups = list(groups)
+
+    def get(self, timeout=None):
+        return self.groups.pop(0) if self.groups else None
+
+    def poll(self, now=None):
+        return []
+
+    def push(self, frame):
+        pass
+
+
+def _lagging_groups():
+    """Groups of the real grouper from frames pushed at given host times: camera c1 stamps its
+    capture 50 ms behind its arrival. The reference of a group is the frame that arrived first,
+    so a group that c1 opens has a ``t`` 50 ms earlier than the one c0 opened before it."""
+    cam = fake_parts().cameras["c0"]
+    depth = np.zeros((cam.height, cam.width), np.float32)
+    grouper = FrameGrouper(["c0", "c1"])
+    arrivals = [("c0", 0.000), ("c1", 0.005),  # c0 first: t = 0.000
+                ("c1", 0.030), ("c0", 0.036),  # c1 first: t = -0.020, before the last group's
+                ("c0", 0.066), ("c1", 0.070),  # c0 first: t = 0.066
+                ("c0", 0.100), ("c1", 0.104)]  # fmt: skip
+    groups = []
+    for i, (name, host) in enumerate(arrivals):
+        t = host - (0.05 if name == "c1" else 0.0)
+        grouper.push(Frame(name, i, t, host, t, depth), now=host)
+        groups += grouper.poll(now=host)
+    groups += grouper.poll(now=1.0)
+    return groups
+
+
+def test_a_group_captured_before_the_last_tracked_one_is_skipped():
+    """Deterministic: the groups go through the pipeline's own fuse, track and publish steps one
+    at a time (no threads, no cameras): the group whose ``t`` is not after the last tracked one is
+    never fused nor tracked, counted in ``drops.stale``, and ``t`` strictly increases with ``seq``."""
+    groups = _lagging_groups()
+    assert [g.reference for g in groups] == ["c0", "c1", "c0", "c0"]
+    assert [round(g.t, 3) for g in groups] == [0.0, -0.02, 0.066, 0.1]
+    from mdcad.fusion.cloud import PointCloud
+    from mdcad.server.pipeline import Pipeline
+
+    fused, sent = [], []
+
+    def fuse(group):
+        fused.append(group.t)
+        return PointCloud(np.zeros((7, 3), np.float32), np.zeros(7, np.uint8), group.t, group.seq)
+
+    tracker = WorkTracker()
+    cfg = PipelineConfig(just_in_time=False, startup_wait_s=0.0, confirm_frames=0)
+    pipe = Pipeline([], ScriptedGrouper(groups), fuse, tracker, sent.append, cfg)
+    for _ in groups:
+        pipe._fuse_step()
+        pipe._track_step()
+        pipe._publish_step()
+    assert [round(t, 3) for t in fused] == [0.0, 0.066, 0.1]  # the stale group was not fused
+    assert tracker.steps == 3 and pipe.stale == 1 and pipe.status()["drops"]["stale"] == 1
+    assert [round(p.t, 3) for p in sent] == [0.0, 0.066, 0.1] and [p.seq for p in sent] == [0, 2, 3]
+    # a pose whose t is not after the last one sent (however it got there) is not published either
+    pipe.publish_q.put((PoseEstimate(9, 0.05, True, np.zeros(22), np.zeros((14, 3))), 0.0))
+    pipe._publish_step()
+    assert len(sent) == 3 and pipe.stale == 2
+
+
+class InitialisingTracker(WorkTracker):
+    """TEST DOUBLE: the first step is an initialisation taking ``first_s`` (counted as one)."""
+
+    def estimate(self, cloud):
+        if self.steps == 0:
+            self.initialisations += 1
+        return super().estimate(cloud)
+
+
+def test_an_initialisation_is_not_taken_for_a_tracked_frame_by_the_budget():
+    """The first frame's initialisation (here 0.3 s, nine budgets) does not count as a frame's time:
+    the work is not cut for it; the frame after it is the first the budget measures."""
+    from mdcad.fusion.cloud import PointCloud
+    from mdcad.server.pipeline import Pipeline
+
+    tracker = InitialisingTracker(first_s=0.3)
+    pipe = Pipeline([], ScriptedGrouper([]), None, tracker, lambda p: None,
+                    PipelineConfig(startup_wait_s=0.0))  # fmt: skip
+    for seq in range(2):
+        pipe.track_q.put(PointCloud(np.zeros((7, 3), np.float32), np.zeros(7, np.uint8), 0.1 * seq, seq))
+        pipe._track_step()
+        if seq == 0:
+            assert pipe.budget.frames == 0 and pipe.budget.level == 0 and "frame_ms" not in pipe.budget.status()
+    assert tracker.initialisations == 1 and pipe.budget.frames == 1
+
+
 def _published(parts, count):
     """Run the daemon on ``parts``; every POSE it published, as sent (decoded datagrams)."""
     import json

@@ -584,6 +584,7 @@ class Pipeline:
         if budget is not None:
             level = budget.level
             self.tracker.set_work(budget.work)
+        inits = getattr(self.tracker, "initialisations", 0)
         t0 = time.monotonic()
         # the pose goes out first; the rest of the step (tracker.finish: re-detection, the
         # walking-backwards check, re-initialisation) prepares the next frames and must not delay it
@@ -607,7 +608,6 @@ class Pipeline:
             self.view.offer_pose(cloud, pose)
         end = now
         if finish is not None:
-            inits = getattr(self.tracker, "initialisations", 0)
             self._busy_lost = bool(pose.lost)
             try:
                 finish()
@@ -615,8 +615,10 @@ class Pipeline:
                 self._busy_lost = False
             end = time.monotonic()
             self.duration["finish"].add(end - now)
-            if getattr(self.tracker, "initialisations", 0) != inits:
-                level = None  # a re-initialisation's time is not a tracked frame's (amortised apart)
+        if getattr(self.tracker, "initialisations", 0) != inits:
+            # an (re-)initialisation's time, in estimate (the first frame, a track given up) or in
+            # finish, is not a tracked frame's (amortised apart): it would cut the work for nothing
+            level = None
         if budget is not None and level is not None:
             budget.observe(float(cloud.extra.get("fuse_s", 0.0)) + end - t0, level, len(cloud))
 
