@@ -271,21 +271,55 @@ class InitialisingTracker(WorkTracker):
         return super().estimate(cloud)
 
 
-def test_an_initialisation_is_not_taken_for_a_tracked_frame_by_the_budget():
-    """The first frame's initialisation (here 0.3 s, nine budgets) does not count as a frame's time:
-    the work is not cut for it; the frame after it is the first the budget measures."""
+class SearchingTracker(InitialisingTracker):
+    """TEST DOUBLE: says the work of its last step in tracked frames, as AnytimeTracker does: the
+    first step's search did ``search_frames`` tracked frames' work."""
+
+    def __init__(self, search_frames, **kw):
+        super().__init__(**kw)
+        self.search_frames = search_frames
+        self.step_frames = 1.0
+
+    def estimate(self, cloud):
+        self.step_frames = 1.0 + (self.search_frames if self.steps == 0 else 0.0)
+        return super().estimate(cloud)
+
+
+def _two_steps(tracker):
     from mdcad.fusion.cloud import PointCloud
     from mdcad.server.pipeline import Pipeline
 
-    tracker = InitialisingTracker(first_s=0.3)
     pipe = Pipeline([], ScriptedGrouper([]), None, tracker, lambda p: None,
                     PipelineConfig(startup_wait_s=0.0))  # fmt: skip
+    seen = []
     for seq in range(2):
         pipe.track_q.put(PointCloud(np.zeros((7, 3), np.float32), np.zeros(7, np.uint8), 0.1 * seq, seq))
         pipe._track_step()
-        if seq == 0:
-            assert pipe.budget.frames == 0 and pipe.budget.level == 0 and "frame_ms" not in pipe.budget.status()
-    assert tracker.initialisations == 1 and pipe.budget.frames == 1
+        seen.append((pipe.budget.frames, pipe.budget.level, pipe.budget.status().get("frame_ms")))
+    return pipe, seen
+
+
+def test_an_initialisation_is_not_taken_for_a_tracked_frame_by_the_budget():
+    """The first frame's initialisation (here 0.3 s, nine budgets) does not count as a frame's time:
+    a tracker that does not say its step's work is not measured on it; the frame after it is the
+    first the budget measures."""
+    tracker = InitialisingTracker(first_s=0.3)
+    pipe, seen = _two_steps(tracker)
+    assert seen[0] == (0, 0, None) and tracker.initialisations == 1 and pipe.budget.frames == 1
+
+
+def test_a_step_that_searched_is_measured_per_tracked_frame_of_its_work():
+    """A tracker that says its step's work in tracked frames (AnytimeTracker.step_frames): the
+    budget takes the step's time divided by it (a 0.3 s search of 29 frames' work: about 10 ms a
+    frame, within the budget: the work is not cut)."""
+    tracker = SearchingTracker(search_frames=29.0, first_s=0.3)
+    pipe, seen = _two_steps(tracker)
+    step_s = pipe.duration["track"].values()[0] + pipe.duration["finish"].values()[0]
+    assert seen[0][0] == 1 and seen[0][2] == pytest.approx(1e3 * step_s / 30.0, abs=0.06)
+    assert seen[0][2] >= 10.0
+    if step_s / 30.0 <= 0.85 / 30:  # (a machine so loaded that 10 ms took three times longer cuts it)
+        assert seen[0][1] == 0
+    assert seen[1][0] == 2
 
 
 def _published(parts, count):
@@ -407,10 +441,11 @@ def test_no_storm_of_reinitialisations_on_a_track_that_cannot_be_recovered():
         assert plain.step(c).lost
     assert plain.initialisations >= 7  # 1 + one per lost frame from the third on
     tr = AnytimeTracker(cfg, opposed_cameras(), subject=dims)
-    inits = []
+    inits, frames = [], []
     for c in clouds:
         assert tr.step(c).lost
         inits.append(tr.initialisations)
+        frames.append(tr.step_frames)
     # the first re-initialisation at the third lost frame, then one every R - 1 frames
     r = tr.reinit_frames(clouds[0].points)
     assert r == 2 * 19 * 4 / (5 * 2)  # two heading candidates: 15.2 tracked frames
@@ -418,6 +453,12 @@ def test_no_storm_of_reinitialisations_on_a_track_that_cannot_be_recovered():
     assert inits[:4] == [1, 1, 2, 2] and inits[16] == 2, inits
     assert inits[-1] <= 4 and tr.reinit_skipped >= 30, (inits, tr.reinit_skipped)
     assert tr.low >= cfg.lost_frames  # still lost: nothing recovered it (the test's premise)
+    # the work of each step in tracked frames (what the daemon's budget divides its time by): the
+    # first frame's initialisation searched two (or, on a round trunk, four) headings
+    assert frames[0] in (1 + r, 1 + 2 * r), frames[0]
+    searched = np.diff([0, *inits]) > 0
+    assert all(f >= 1 + r / 2 for f, s in zip(frames, searched, strict=True) if s)  # a heading at least
+    assert min(frames) >= 1.0 and any(f in (1.0, 2.0) for f in frames)  # tracked, a rival beside it
 
 
 def test_set_work_resizes_the_particle_sets_and_keeps_tracking():

@@ -615,12 +615,16 @@ class Pipeline:
                 self._busy_lost = False
             end = time.monotonic()
             self.duration["finish"].add(end - now)
-        if getattr(self.tracker, "initialisations", 0) != inits:
-            # an (re-)initialisation's time, in estimate (the first frame, a track given up) or in
-            # finish, is not a tracked frame's (amortised apart): it would cut the work for nothing
+        # a step that searched from the frame alone (the first frame, a track re-initialised, a
+        # heading race's search) did tens of tracked frames' work: the budget measures it as its
+        # time divided by that work (AnytimeTracker.step_frames), or not at all where a tracker
+        # does not say; taken for one frame's time it would cut the work for nothing
+        frames = getattr(self.tracker, "step_frames", None)
+        if frames is None and getattr(self.tracker, "initialisations", 0) != inits:
             level = None
         if budget is not None and level is not None:
-            budget.observe(float(cloud.extra.get("fuse_s", 0.0)) + end - t0, level, len(cloud))
+            seconds = float(cloud.extra.get("fuse_s", 0.0)) + end - t0
+            budget.observe(seconds / max(1.0, float(frames or 1.0)), level, len(cloud))
 
     def _confirm(self, pose):
         """The pose as published: a lost pose without positions, and a tracked one only once

@@ -20,6 +20,12 @@ re-initialisations amortised over the frames of a track that cannot be recovered
   too, and the first re-initialisation after a long tracked stretch is never delayed. The count is
   of work, not of time, so it is the same on any machine and a seeded run repeats.
   ``reinit_skipped`` counts the frames a re-initialisation waited.
+* ``step_frames``: the work of the last step (``estimate`` and ``finish``) in tracked frames of
+  its work: 1, plus one for a heading race's rival tracked beside it, plus each search from the
+  frame alone (a (re-)initialisation, a heading race's or the walking-backwards check's search)
+  at ``INIT_PASSES`` partition passes of ``init_layers`` layers per heading searched. The daemon's
+  budget divides a step's time by it: a step that searched tells the time of a tracked frame
+  too, instead of passing for one tens of times slower.
 """
 
 from __future__ import annotations
@@ -54,6 +60,9 @@ class AnytimeTracker(Tracker):
         self.work_done: dict = {}
         self.reinit_skipped = 0
         self._debt = 0.0  # re-initialisations' cost beyond a tracked frame not yet paid (frames)
+        self.step_frames = 1.0  # the last step's work in tracked frames (module docstring)
+        self._search = self.initialiser.search
+        self.initialiser.search = self._counted_search  # every search goes through it (facing too)
 
     # ------------------------------------------------------------------ work
     def set_work(self, work: Work) -> None:
@@ -79,8 +88,17 @@ class AnytimeTracker(Tracker):
         idx = self.rng.choice(len(P), m, replace=len(P) < m)
         return np.array(P[np.sort(idx)])
 
+    def _counted_search(self, frame, heading=None):
+        hyps = self._search(frame, heading)
+        c = self.config  # one search per heading: INIT_PASSES passes of init_layers layers each
+        self.step_frames += len(hyps) * INIT_PASSES * c.init_layers / (TRACK_PASSES * c.layers)
+        return hyps
+
     # ------------------------------------------------------------------ per frame
     def estimate(self, cloud):
+        if self._unfinished is not None:
+            self.finish()  # the last step's rest belongs to the last step
+        self.step_frames = 2.0 if self.race.active else 1.0  # a race tracks the rival beside it
         pose = super().estimate(cloud)
         w = self.work
         self.work_done = {"particles": w.particles, "layers": w.layers, "points": int(pose.points)}
