@@ -51,8 +51,11 @@ sys.path.insert(0, str(ROOT))
 
 #: The simulated rig of the figures (the end-to-end test's motion and seed).
 MOTION, SEED = "procedural-walk", 0
-#: Seconds after the first pose before poses are counted (the track settles, the budget adapts).
+#: Seconds after the first tracked pose before poses are counted (the track settles, the budget adapts).
 WARMUP_S = 8.0
+#: Seconds from the first pose (lost ones go out during the first initialisation) that the first
+#: tracked pose is waited for at most.
+FIRST_TRACKED_S = 120.0
 
 _BUSY = "import time\nend = time.monotonic() + {s}\nwhile time.monotonic() < end:\n    pass\n"
 
@@ -82,7 +85,7 @@ def _env() -> dict:
 
 
 def measure(loops: int, seconds: float, budget_ms: float = 0.0, anytime: bool = True,
-            particles: int = 0) -> dict:
+            particles: int = 0, min_particles: int = 0) -> dict:
     """One run of `mdcad run` on the simulated rig beside ``loops`` busy loops; its figures."""
     from mdcad.errors import MdcadError
     from mdcad.model.kinematics import MARKERS
@@ -90,12 +93,13 @@ def measure(loops: int, seconds: float, budget_ms: float = 0.0, anytime: bool = 
     from mdcad.sim.rig import SimulatedRig
 
     tracker = f", particles: {particles}" if particles else ""
+    floor = f", min_particles: {min_particles}" if min_particles else ""
     cfg_text = (f"simulation: {{cameras: 2, motion: {MOTION}, seed: {SEED}}}\n"
-                f"pipeline: {{anytime: {str(anytime).lower()}, budget_ms: {budget_ms}}}\n"
+                f"pipeline: {{anytime: {str(anytime).lower()}, budget_ms: {budget_ms}{floor}}}\n"
                 f"tracker: {{seed: 0{tracker}}}\n"
                 "logging: {level: warning}\n")  # fmt: skip
     truth = SimulatedRig(cameras=2, motion=MOTION, seed=SEED)
-    total = seconds + WARMUP_S + 90.0  # start-up (kernels compiling) included
+    total = seconds + WARMUP_S + FIRST_TRACKED_S + 90.0  # start-up (kernels compiling) included
     with tempfile.TemporaryDirectory() as tmp, busy_loops(loops, total + 30):
         cfg = Path(tmp) / "mdcad.yaml"
         cfg.write_text(cfg_text)
@@ -118,17 +122,20 @@ def measure(loops: int, seconds: float, budget_ms: float = 0.0, anytime: bool = 
                         if time.monotonic() > end:
                             raise SystemExit("mdcad run did not answer in 90 s") from None
                         time.sleep(0.5)
-                first = None
-                stop_at = None
+                first_any = first = None
+                stop_at = give_up = None
                 try:
                     for msg in c.poses(idle_timeout=60.0):
                         now = time.monotonic()
-                        if first is None:
+                        if first_any is None:  # the first pose (lost ones go out while initialising)
+                            first_any = now
+                            give_up = now + FIRST_TRACKED_S + WARMUP_S + seconds
+                        if first is None and not msg["lost"]:  # the window starts at the first tracked pose
                             first = now
                             stop_at = now + WARMUP_S + seconds
-                        if now >= first + WARMUP_S:
+                        if first is not None and now >= first + WARMUP_S:
                             poses.append((now, msg))
-                        if now >= stop_at:
+                        if (stop_at is not None and now >= stop_at) or now >= give_up:
                             break
                 except MdcadError as exc:  # no pose for a minute: reported as such
                     print(f"# {exc}", file=sys.stderr)
@@ -153,7 +160,9 @@ def measure(loops: int, seconds: float, budget_ms: float = 0.0, anytime: bool = 
     work = status.get("work", {})
     return {
         "loops": loops, "seconds": seconds, "budget_ms": work.get("budget_ms", budget_ms),
-        "anytime": anytime, "poses": len(msgs), "poses_per_s": round(rate, 2),
+        "anytime": anytime, "poses": len(msgs),
+        "first_tracked_s": round(first - first_any, 1) if first is not None else None,
+        "poses_per_s": round(rate, 2),
         "tracked_per_s": round(rate * len(tracked) / max(len(msgs), 1), 2),
         "age_p50_ms": round(float(np.percentile(ages, 50)), 1) if len(ages) else None,
         "age_p99_ms": round(float(np.percentile(ages, 99)), 1) if len(ages) else None,
@@ -169,6 +178,7 @@ def measure(loops: int, seconds: float, budget_ms: float = 0.0, anytime: bool = 
         "fps_status": status.get("fps"),
         "camera_fps": {k: v.get("fps") for k, v in status.get("cameras", {}).items()},
         "load_end": os.getloadavg()[0],
+        "status": status,  # the whole STATUS at the end (where the time went), in --json only
     }
 
 
@@ -271,6 +281,7 @@ def main(argv=None) -> int:
     r.add_argument("--seconds", type=float, default=60.0)
     r.add_argument("--budget-ms", type=float, default=0.0)
     r.add_argument("--no-anytime", action="store_true", help="the tracker at its configured work")
+    r.add_argument("--min-particles", type=int, default=0, help="pipeline.min_particles (0: the config)")
     r.add_argument("--json", type=Path)
     t = sub.add_parser("table", help="accuracy as the budget shrinks")
     t.add_argument("--loops", type=int, default=2)
@@ -318,7 +329,7 @@ def main(argv=None) -> int:
             a.json.write_text(json.dumps(res, indent=1) + "\n")
         return 0
     if a.cmd == "run":
-        results = [measure(a.loops, a.seconds, a.budget_ms, not a.no_anytime)]
+        results = [measure(a.loops, a.seconds, a.budget_ms, not a.no_anytime, min_particles=a.min_particles)]
     else:
         results = [measure(a.loops, a.seconds, float(x)) for x in a.budgets.split(",")]
     print(f"# host: {socket.gethostname()}, {os.cpu_count()} cores, load average at the end "
@@ -327,7 +338,8 @@ def main(argv=None) -> int:
     for res in results:
         print(row(res))
     for res in results:
-        print(json.dumps({k: res[k] for k in ("t_increasing", "seq_increasing", "lost_with_positions",
+        print(json.dumps({k: res[k] for k in ("first_tracked_s", "t_increasing", "seq_increasing",
+                                                "lost_with_positions",
                                                 "tracked_per_s", "fps_status", "camera_fps")}))  # fmt: skip
     if a.json:
         a.json.write_text(json.dumps(results, indent=1) + "\n")
