@@ -81,6 +81,32 @@ def test_controller_disabled_keeps_the_ceiling():
         BudgetController(CEILING, 0)
 
 
+def test_a_loaded_machine_s_scatter_does_not_send_the_work_back_to_the_ceiling():
+    """Frame times that scatter several-fold at one level (a loaded machine: log-normal, sigma 0.6,
+    seeded) around 60 ms that no level removes plus 40 ms of the ceiling's work: no level fits the
+    33 ms budget. The fixed part is fitted to the levels' medians, so a few slow frames at one
+    level do not make every level look as fast as the lowest (a line through the raw frames went
+    back to the ceiling, 100 ms a frame, for a tenth of frames 100-300 with seed 0); and where the
+    work per frame is most of it (20 ms fixed, 200 ms of work), the fit finds the fixed part."""
+
+    def run(fixed_s, work_s, seed, frames=300):
+        rng = np.random.default_rng(seed)
+        ctrl = BudgetController(CEILING, 1 / 30)
+        levels = []
+        for _ in range(frames):
+            levels.append(ctrl.level)
+            t = (fixed_s + work_s * ctrl.work.units() / CEILING.units()) * float(rng.lognormal(0.0, 0.6))
+            ctrl.observe(t, cloud_points=2500)
+        return np.array(levels[100:]), ctrl
+
+    for seed in range(6):
+        levels, ctrl = run(0.06, 0.04, seed)
+        assert np.mean(levels == 0) <= 0.05 and np.median(levels) >= 3, (seed, np.bincount(levels))
+        assert ctrl.status()["reason"].startswith("no level fits")
+        levels, ctrl = run(0.02, 0.2, seed)
+        assert 0.05 <= ctrl.fixed <= 0.2 and np.median(levels) >= 7, (seed, ctrl.fixed)  # truth 0.09
+
+
 # ------------------------------------------------------------------------------ the pipeline
 class WorkTracker:
     """TEST DOUBLE: a tracker that takes its work (``set_work``); a frame takes ``per_particle``

@@ -13,9 +13,10 @@ tracker keeps camera rate), :class:`BudgetController` steps the work down a fixe
 The cost of a level is predicted from the current level's measured time (an exponential
 average) scaled by the levels' relative work (particles x layers x points, on the clouds seen)
 plus a fixed part that no level removes: ``FIXED_FRACTION`` of the ceiling's time until frames
-at two levels have been measured, then fitted to the recent frames (a line through work and
-time). When no level fits the budget (the fixed part alone is over it), the work is cut only
-while that buys time (to within ``LITTLE`` of the lowest level's time), and frames are skipped.
+at two levels have been measured, then fitted to the recent frames (a line through the levels'
+median work and time). When no level fits the budget (the fixed part alone is over it), the work
+is cut only while that buys time (to within ``LITTLE`` of the lowest level's time), and frames are
+skipped.
 Going down is immediate (the first frame over the
 budget), going up waits ``UP_FRAMES`` frames under the budget and goes one level at a time,
 so that the level does not flutter. Pure bookkeeping: no threads, no clock (the caller
@@ -47,6 +48,8 @@ MIN_POINTS_FRACTION = 0.5
 SMOOTHING = 0.3
 #: Frames whose (work, time) pairs the fixed part of a frame's time is fitted to.
 SAMPLES = 120
+#: Frames a level needs among those before its median counts in the fit.
+MIN_LEVEL_FRAMES = 3
 #: When no level fits the budget, the work is cut no further than to within this fraction of
 #: the lowest level's predicted time (less work would buy little rate and cost accuracy).
 LITTLE = 0.15
@@ -124,7 +127,7 @@ class BudgetController:
         self._since_change = 0
         self._came_up = False  # the current level was reached by a step up
         self._cloud: int | None = None  # points of the last cloud (before thinning)
-        self._samples: deque = deque(maxlen=SAMPLES)  # (work / the ceiling's, seconds) of recent frames
+        self._samples: deque = deque(maxlen=SAMPLES)  # (level, work / the ceiling's, seconds), recent frames
         self.fixed = FIXED_FRACTION  # the part of a frame's time that less work does not remove
 
     @property
@@ -145,18 +148,32 @@ class BudgetController:
         return f + (1.0 - f) * self._units(level) / self._units(0)
 
     def _refit(self) -> None:
-        """The fixed part of a frame's time, from the frames measured at two or more levels:
-        a line through (work, time) by least squares; ``FIXED_FRACTION`` until then, and when
-        the line makes no sense (the load changed more than the level did)."""
-        if len({u for u, _ in self._samples}) < 2:
+        """The fixed part of a frame's time, from the frames measured at two or more levels: a
+        line through each level's median (work, time) by least squares, each level weighted by
+        its frames (a loaded machine's frame times scatter several-fold at one level: a line
+        through the raw frames followed that scatter, and a few slow frames at one level could
+        make the fixed part 0.95, every level "as fast" as the lowest, and the work go back to
+        the ceiling); once two levels have ``MIN_LEVEL_FRAMES`` frames among the recent ones,
+        levels with fewer do not count. ``FIXED_FRACTION`` until two levels were measured,
+        and when the line makes no sense (the load changed more than the level did)."""
+        by_level: dict[int, list[tuple[float, float]]] = {}
+        for level, u, t in self._samples:
+            by_level.setdefault(level, []).append((u, t))
+        med = [(float(np.median([u for u, _ in v])), float(np.median([t for _, t in v])), len(v))
+               for v in by_level.values()]  # fmt: skip
+        settled = [m for m in med if m[2] >= MIN_LEVEL_FRAMES]
+        med = settled if len(settled) >= 2 else med  # until then a level's first frames count too
+        if len(med) < 2:
             return
-        u = np.array([x for x, _ in self._samples])
-        t = np.array([y for _, y in self._samples])
-        var = float(np.var(u))
+        u = np.array([m[0] for m in med])
+        t = np.array([m[1] for m in med])
+        n = np.array([m[2] for m in med], dtype=float)
+        um, tm = float(np.average(u, weights=n)), float(np.average(t, weights=n))
+        var = float(np.average((u - um) ** 2, weights=n))
         if var <= 1e-12:
             return
-        b = float(np.mean((u - u.mean()) * (t - t.mean()))) / var
-        a = float(t.mean()) - b * float(u.mean())
+        b = float(np.average((u - um) * (t - tm), weights=n)) / var
+        a = tm - b * um
         if b > 0 and a >= 0:
             self.fixed = float(np.clip(a / (a + b), 0.05, 0.95))
 
@@ -195,7 +212,7 @@ class BudgetController:
         old = self._time
         # a frame slower than the average counts at once in good part, a faster one slowly
         self._time = s if old is None else old + (SMOOTHING if s < old else 0.6) * (s - old)
-        self._samples.append((self._units(level) / self._units(0), s))
+        self._samples.append((level, self._units(level) / self._units(0), s))
         self._refit()
         target = TARGET * self.budget_s
         if self._time > target:
