@@ -8,10 +8,11 @@ and stops them when it is done.
 
 Usage (from the repository root)::
 
-    tools/load.py run [--loops 2] [--seconds 60] [--budget-ms 0] [--json FILE]
-        `mdcad run` on the simulated rig beside LOOPS busy loops (0 = quiet): poses/s, age_ms
-        p50/p99, the marker error against the simulator's truth (mean, < 0.10 m, >= 0.20 m),
-        the tracker's work (STATUS work); one table row.
+    tools/load.py run [--loops 2] [--seconds 60] [--budget-ms 0] [--min-particles N] [--json FILE]
+        `mdcad run` on the simulated rig beside LOOPS busy loops (0 = quiet), counted from 8 s
+        after the first tracked pose: poses/s, age_ms p50/p99, the marker error against the
+        simulator's truth (mean, < 0.10 m, >= 0.20 m), the tracker's work (STATUS work); one
+        table row (the whole STATUS at the end in --json).
     tools/load.py table [--loops 2] [--seconds 40] [--budgets 33,20,12,6]
         the same for several budgets (pipeline.budget_ms): how accuracy falls as the budget shrinks.
     tools/load.py levels [--seconds 10] [--frames-levels all]
