@@ -208,3 +208,42 @@ def test_a_lost_pose_never_carries_positions():
         VALIDATOR.validate(_pose(1.0, lost=True).to_message())
     sent = P.decode(P.encode_pose(_pose(1.0, lost=True).to_message()))
     VALIDATOR.validate({**sent, "reason": "confirming"})
+
+
+def test_status_of_many_sensor_nodes_fits_a_datagram():
+    """A fusion node's STATUS with four or more sensor nodes (and every tail) was over 1400 bytes
+    even with the cameras reduced to counts, and a verified STATUS then got no reply at all."""
+    lat = {"fuse": 45.02, "track": 64.64, "publish": 63.81, "p50": 62.93, "p99": 110.57}
+    nodes = {f"node-k{i}": {"state": "online", "offset_ms": 0.07, "rtt_ms": 0.53, "joins": 1, "cameras": [f"k{i}"]}
+             for i in range(8)}  # fmt: skip
+    nodes["node-k7"] = {"state": "offline", "reason": "node node-k7 is not connected (no liveliness token)",
+                        "joins": 2, "cameras": ["k7"]}  # fmt: skip
+    status = {
+        "proto_major": 1, "release": "0.1.0", "state": "degraded", "uptime_s": 13.3, "fps": 29.76,
+        "latency_ms": lat, "stage_ms": {"fuse": 25.1, "track": 20.2, "finish": 3.1, "publish": 0.35},
+        "latency_p99_ms": {"fuse": 77.3, "track": 101.2, "publish": 110.57},
+        "stage_p99_ms": {"fuse": 40.1, "track": 31.2, "finish": 20.3, "publish": 2.43},
+        "group_span_ms": {"mean": 26.67, "p99": 30.1},
+        "drops": {"capture": 131, "fuse": 175, "track": 0, "publish": 0, "stale": 0},
+        "stage_errors": {"fuse": 0, "track": 0, "publish": 0}, "published": 4242,
+        "work": {"particles": 2000, "layers": 2, "points": 2500, "level": 0, "levels": 13, "budget_ms": 33.3,
+                 "reason": "ceiling", "reduced": 0, "unconfirmed": 3, "busy_lost": 42},
+        "seq": 214, "lost": False,
+        "cameras": {f"k{i}": {"state": "online", "node": f"node-k{i}", "fps": 30.0, "frames": 600} for i in range(8)},
+        "transport": {"nodes": nodes, "clock": "ntp", "limit_ms": 16.67, "garbage": 0},
+        "likelihood": {"backend": "opencl", "device": "pthread-haswell-AMD EPYC (Portable Computing Language)"},
+        "subscribers": 1, "sent": 4242, "send_errors": 0, "leases_refused": 0, "leases_reclaimed": 0, "denied": 0,
+    }  # fmt: skip
+    four = {**status, "transport": {**status["transport"], "nodes": dict(list(nodes.items())[:4])}}
+    msg = validate(P.encode_status(four))
+    assert msg["latency_ms"] == lat and msg["camera_states"] == {"online": 8}
+    assert set(msg["transport"]["nodes"]) == {f"node-k{i}" for i in range(4)}
+    assert all(n["state"] == "online" and n["offset_ms"] == 0.07 for n in msg["transport"]["nodes"].values())
+    data = P.encode_status(status)
+    msg = validate(data)
+    assert len(data) <= P.MAX_DATAGRAM
+    assert msg["latency_ms"] == lat and msg["state"] == "degraded" and msg["fps"] == 29.76
+    tr = msg["transport"]
+    assert tr.get("node_states") == {"online": 7, "offline": 1} or tr["nodes"]["node-k7"]["state"] == "offline"
+    assert tr["clock"] == "ntp" and tr["garbage"] == 0
+    assert status["transport"]["nodes"]["node-k0"]["rtt_ms"] == 0.53  # the caller's object is left as it was

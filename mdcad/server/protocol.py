@@ -295,7 +295,10 @@ def encode_status(status: dict, limit: int = MAX_DATAGRAM) -> bytes:
     """A STATUS object -> datagram of at most ``limit`` bytes.
 
     When the full object is too large, per-camera details are reduced to ``state`` and
-    ``fps``, then dropped to a count of cameras per state.
+    ``fps``, then dropped to a count of cameras per state; then the sensor nodes' details
+    (``transport.nodes``) are reduced to ``state`` and ``offset_ms``, then to a count of nodes
+    per state (``transport.node_states``); last the tails (``latency_p99_ms``, ``stage_p99_ms``,
+    ``group_span_ms``, ``stage_ms``) are left out, one after the other.
     """
     msg = _strip_none({"class": "STATUS", **{k: v for k, v in status.items() if k != "class"}})
     try:
@@ -313,6 +316,27 @@ def encode_status(status: dict, limit: int = MAX_DATAGRAM) -> bytes:
         counts[c.get("state", "unknown")] = counts.get(c.get("state", "unknown"), 0) + 1
     msg.pop("cameras", None)
     msg["camera_states"] = counts
+    tr = msg.get("transport")
+    nodes = tr.get("nodes") if isinstance(tr, dict) else None
+    steps = []
+    if isinstance(nodes, dict) and nodes:  # four or more sensor nodes
+        steps.append(lambda: tr.update(nodes={n: {k: v[k] for k in ("state", "offset_ms") if k in v}
+                                              for n, v in nodes.items()}))  # fmt: skip
+
+        def node_counts():
+            states: dict[str, int] = {}
+            for v in nodes.values():
+                states[v.get("state", "unknown")] = states.get(v.get("state", "unknown"), 0) + 1
+            tr.pop("nodes", None)
+            tr["node_states"] = states
+
+        steps.append(node_counts)
+    steps += [lambda k=k: msg.pop(k, None) for k in ("latency_p99_ms", "stage_p99_ms", "group_span_ms", "stage_ms")]
+    for step in steps:
+        try:
+            return encode(msg, limit)
+        except ProtocolError:
+            step()
     return encode(msg, limit)
 
 
