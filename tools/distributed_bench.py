@@ -3,15 +3,26 @@
 (p50 / p99) and accuracy of the same recording tracked by ``mdcad run`` with local recording
 cameras and by ``mdcad run`` fed by one ``mdcad node`` process per camera (docs/distributed.md).
 
-    tools/distributed_bench.py --cameras 2,4 --seconds 20 [--payload cloud,depth] [--json FILE]
+    tools/distributed_bench.py --cameras 2,4 --seconds 20 [--mode default,fixed] [--repeat 3]
+                               [--payload cloud,depth] [--json FILE]
 
 Per camera count N: a simulated recording of N cameras (``mdcad simulate``, seed 1) is played in
 real time (1) by one ``mdcad run`` with N ``recording`` cameras and (2) by N ``mdcad node``
 processes (one camera each, the same recording, its t = 0 at one agreed wall-clock time) and one
-``mdcad run`` with N ``zenoh`` cameras, all over ``tcp/127.0.0.1``. Each run's first pass through
-the recording is collected from the UDP pose stream; latency is the daemon's STATUS
-``latency_ms`` p50 / p99 (capture host time -> datagram sent; for a node's camera the capture is
-stamped on the node) at the end of the pass; accuracy is ``mdcad eval``'s mean marker error.
+``mdcad run`` with N ``zenoh`` cameras, all over ``tcp/127.0.0.1``; ``--repeat`` times each,
+local and nodes in turn. Each run's first pass through the recording is collected from the UDP
+pose stream; latency is the p50 / p99 of the poses' ``age_ms`` (capture host time -> datagram
+sent, as STATUS ``latency_ms``; for a node's camera the capture is stamped on the node) over the
+pass; accuracy is ``mdcad eval``'s mean marker error over the tracked poses.
+
+Modes (``--mode``): ``default`` runs the daemon as configured out of the box, which adapts its
+work per frame to the time it has (``pipeline.anytime``) and skips groups that arrive while the
+tracker is busy, so two runs of one recording are not the same computation even both local: the
+local runs' spread is reported beside the nodes' difference. ``fixed`` gives both runs a fixed
+amount of work per frame (anytime off, ``--particles`` per partition) and skips no group
+(fusion does not wait for the tracker, the queues are long enough for the whole pass, and the
+grouping window is wide enough, ``--tolerance``, that the cameras' phases decide each group rather
+than the jitter of their arrival), so that what differs is the transport's.
 Traffic goes to loopback addresses only.
 """
 
@@ -113,13 +124,34 @@ def rec_span(rec):
     return min(ts), max(ts)
 
 
-def run_local(rec, cams, work, seconds):
+# Sections both daemons of a run get, per mode. ``stall_s``: a fusion node's camera waiting for
+# its node's first frame (played from ``start_at``, 8 s after the fusion node answers) is not
+# reopened meanwhile (after 3 x stall_s), which missed the first frames; the local run gets the same.
+def daemon_sections(mode, particles=500, tolerance=0.025):
+    """The config lines (YAML) the local run and the fusion node share in ``mode``."""
+    if mode == "default":
+        return ["pipeline: {stall_s: 5.0}"]
+    if mode != "fixed":
+        raise ValueError(f"mode must be default or fixed, got {mode!r}")
+    return [
+        # no anytime: the same work every frame; fusion does not wait for the tracker (no group
+        # skipped while it is busy) and the queues hold the whole pass (none dropped)
+        "pipeline: {stall_s: 5.0, anytime: false, just_in_time: false, track_queue: 100000,"
+        " publish_queue: 100000}",
+        # a window wide enough that each group is the cameras' frames of one period, whatever the
+        # jitter of their arrival; finished groups wait for fusion, none dropped
+        f"grouping: {{tolerance: {float(tolerance)}, max_ready: 100000, max_pending: 64}}",
+        f"tracker: {{particles: {int(particles)}}}",
+    ]
+
+
+def run_local(rec, cams, work, seconds, sections=(), tag="local"):
     port = free_udp_port()
-    cfg = work / "local.yaml"
-    lines = [f"rig: {rec / 'rig.yaml'}", f"subject: {rec / 'subject.yaml'}", "cameras:"]
+    cfg = work / f"{tag}.yaml"
+    lines = [f"rig: {rec / 'rig.yaml'}", f"subject: {rec / 'subject.yaml'}", *sections, "cameras:"]
     lines += [f"  - {{name: {c}, source: recording, path: {rec}}}" for c in cams]
     cfg.write_text("\n".join(lines) + "\n")
-    log = open(work / "local.log", "w")
+    log = open(work / f"{tag}.log", "w")
     p = mdcad("run", "--config", str(cfg), "--port", str(port), log=log)
     try:
         wait_status(port, 180)
@@ -142,21 +174,22 @@ def start_node(stem, rec, cam, payload, start_at, ep, procs, logs):
     procs.append(mdcad("node", "--config", str(nf), log=logs[-1]))
 
 
-def run_nodes(rec, cams, work, seconds, payload):
+def run_nodes(rec, cams, work, seconds, payload, sections=(), tag=None):
+    tag = tag or f"fusion-{payload}"
     zport, port = free_tcp_port(), free_udp_port()
     ep = f"tcp/127.0.0.1:{zport}"
-    cfg = work / f"fusion-{payload}.yaml"
-    lines = [f"rig: {rec / 'rig.yaml'}", f"subject: {rec / 'subject.yaml'}", "cameras:"]
+    cfg = work / f"{tag}.yaml"
+    lines = [f"rig: {rec / 'rig.yaml'}", f"subject: {rec / 'subject.yaml'}", *sections, "cameras:"]
     lines += [f"  - {{name: {c}, source: zenoh, options: {{node: node-{c}}}}}" for c in cams]
     lines += [f"transport: {{listen: [{ep}]}}"]
     cfg.write_text("\n".join(lines) + "\n")
-    logs = [open(work / f"fusion-{payload}.log", "w")]
+    logs = [open(work / f"{tag}.log", "w")]
     procs = [mdcad("run", "--config", str(cfg), "--port", str(port), log=logs[0])]
     try:
         wait_status(port, 180)
         start_at = time.time() + 8.0  # every node plays the recording from t = 0 at this wall-clock time
         for c in cams:
-            start_node(work / f"node-{c}-{payload}", rec, c, payload, start_at, ep, procs, logs)
+            start_node(work / f"{tag}-node-{c}", rec, c, payload, start_at, ep, procs, logs)
         t0, t1 = rec_span(rec)
         poses, st = collect(port, t1 - 0.2, seconds + 120)
     finally:
@@ -165,12 +198,100 @@ def run_nodes(rec, cams, work, seconds, payload):
             f.close()
     rates = {}
     for c in cams:
-        text = (work / f"node-{c}-{payload}.log").read_text()
+        text = (work / f"{tag}-node-{c}.log").read_text()
         m = re.search(rf"camera {c}: (\d+) messages, (\d+) bytes, (\d+) bytes/s, ([0-9.]+) messages/s", text)
         if m:
             rates[c] = {"messages": int(m.group(1)), "bytes": int(m.group(2)), "bytes_per_s": int(m.group(3)),
                         "messages_per_s": float(m.group(4))}  # fmt: skip
     return poses, st, rates, codes
+
+
+def pose_latency(poses):
+    """p50 / p99 (ms) of the poses' ``age_ms`` (capture host time -> datagram sent), all poses of
+    the pass; ``n`` poses counted. Empty when none carries it."""
+    import numpy as np
+
+    ages = [float(p["age_ms"]) for p in poses if isinstance(p.get("age_ms"), (int, float))]
+    if not ages:
+        return {}
+    return {"p50": round(float(np.percentile(ages, 50)), 2), "p99": round(float(np.percentile(ages, 99)), 2),
+            "n": len(ages)}  # fmt: skip
+
+
+def compare_poses(a, b, same_m=0.001):
+    """Two runs' pose streams of one recording, matched by ``t`` (the group's capture time, to
+    the microsecond): groups both published, tracked in both, tracked in both with every joint
+    within ``same_m`` (the same computation), and the mean / largest joint difference (m)."""
+    import numpy as np
+
+    ta = {round(float(p["t"]), 6): p for p in a if p.get("class", "POSE") == "POSE"}
+    tb = {round(float(p["t"]), 6): p for p in b if p.get("class", "POSE") == "POSE"}
+    common = sorted(set(ta) & set(tb))
+    diffs = []
+    for t in common:
+        ja, jb = ta[t].get("joints"), tb[t].get("joints")
+        if ta[t].get("lost") or tb[t].get("lost") or not ja or not jb:
+            continue
+        names = sorted(set(ja) & set(jb))
+        pa, pb = np.array([ja[k] for k in names], float), np.array([jb[k] for k in names], float)
+        d = np.linalg.norm(pa - pb, axis=1)
+        diffs.append(float(d.max()))
+    out = {"groups_a": len(ta), "groups_b": len(tb), "common": len(common), "both_tracked": len(diffs),
+           "same": int(sum(d <= same_m for d in diffs))}  # fmt: skip
+    if diffs:
+        out["joint_diff_mean_m"] = round(float(np.mean(diffs)), 4)
+        out["joint_diff_max_m"] = round(float(np.max(diffs)), 4)
+    return out
+
+
+def summarise(rec, poses, st, out):
+    """One run's figures: accuracy (``mdcad eval``), latency from the poses, STATUS counters."""
+    ev = evaluate(rec, poses, out)
+    avg = ev["markers"]["Avg"]
+    tracked = [p["t"] for p in poses if not p.get("lost")]
+    return {"poses": len(poses), "mean_m": mean_error(ev), "lt_0.10": avg["lt_0.10"],
+            "lost_pct": avg["lost_pct"], "latency_ms": pose_latency(poses),
+            "status_latency_ms": st.get("latency_ms", {}), "fps": st.get("fps"), "drops": st.get("drops"),
+            "work": st.get("work"), "first_tracked_t": tracked[0] if tracked else None}  # fmt: skip
+
+
+def load_average():
+    """``uptime``'s load averages (1, 5, 15 min), recorded beside every timing figure."""
+    return [round(x, 2) for x in os.getloadavg()]
+
+
+def median(xs):
+    import numpy as np
+
+    xs = [x for x in xs if x is not None]
+    return round(float(np.median(xs)), 4) if xs else None
+
+
+def aggregate(local_runs, node_runs, local_poses, node_poses):
+    """Medians over the repeats, the added latency (median of the nodes' runs minus median of the
+    local runs), the accuracy difference beside the local runs' own spread, and the pose streams
+    compared: each local run against the first local run, each nodes run against the local run
+    of its turn."""
+    def lat(runs, q):
+        return median([r["latency_ms"].get(q) for r in runs])
+
+    lm = [r["mean_m"] for r in local_runs]
+    dm = [r["mean_m"] for r in node_runs]
+    out = {
+        "runs": len(node_runs),
+        "local_p50_ms": lat(local_runs, "p50"), "local_p99_ms": lat(local_runs, "p99"),
+        "nodes_p50_ms": lat(node_runs, "p50"), "nodes_p99_ms": lat(node_runs, "p99"),
+        "local_mean_m": lm, "nodes_mean_m": dm,
+        "local_spread_m": None if None in lm or not lm else round(max(lm) - min(lm), 4),
+        "nodes_spread_m": None if None in dm or not dm else round(max(dm) - min(dm), 4),
+        "accuracy_delta_m": None if None in (median(dm), median(lm)) else round(median(dm) - median(lm), 4),
+        "local_vs_local": [compare_poses(local_poses[0], p) for p in local_poses[1:]],
+        "nodes_vs_local": [compare_poses(lp, dp) for lp, dp in zip(local_poses, node_poses, strict=False)],
+    }  # fmt: skip
+    for q in ("p50", "p99"):
+        a, b = out[f"nodes_{q}_ms"], out[f"local_{q}_ms"]
+        out[f"added_{q}_ms"] = None if None in (a, b) else round(a - b, 2)
+    return out
 
 
 def offline_check(rec, payloads, max_frames=None):
@@ -301,7 +422,18 @@ def main(argv=None):
                     "a fusion side without a tracker (transit time, bytes/s per camera)")
     ap.add_argument("--offline", action="store_true", help="only the timing-free check of the data path "
                     "(the same recording tracked through nodes' messages and locally, deterministic)")
+    ap.add_argument("--mode", default="default,fixed", help="live runs: default (the daemon as configured "
+                    "out of the box, anytime), fixed (a fixed work per frame, no group skipped) or both")
+    ap.add_argument("--repeat", type=int, default=3, help="live runs of each kind (default 3; medians)")
+    ap.add_argument("--particles", type=int, default=500, help="fixed mode: particles per partition (500)")
+    ap.add_argument("--tolerance", type=float, default=0.025, help="fixed mode: grouping window (s)")
     args = ap.parse_args(argv)
+    if args.repeat < 1 or args.particles < 1 or not args.tolerance > 0:
+        ap.error("--repeat and --particles must be at least 1 and --tolerance positive")
+    for m in args.mode.split(","):
+        if m not in ("default", "fixed"):
+            ap.error(f"--mode: unknown mode {m!r} (default, fixed)")
+    payloads = args.payload.split(",")
     work = Path(args.work or tempfile.mkdtemp(prefix="mdcad-dist-"))
     work.mkdir(parents=True, exist_ok=True)
     results = []
@@ -326,32 +458,39 @@ def main(argv=None):
             results.append(row)
             print(json.dumps(row, indent=1), flush=True)
             continue
-        print(f"{n} cameras: local run", flush=True)
-        lp, lst = run_local(rec, cams, work, args.seconds)
-        lev = evaluate(rec, lp, work / f"local{n}")
-        local = {"poses": len(lp), "mean_m": mean_error(lev), "lt_0.10": lev["markers"]["Avg"]["lt_0.10"],
-                 "lost_pct": lev["markers"]["Avg"]["lost_pct"], "latency_ms": lst.get("latency_ms", {}),
-                 "fps": lst.get("fps")}  # fmt: skip
-        row = {"cameras": n, "local": local}
-        for payload in args.payload.split(","):
-            print(f"{n} cameras: {n} node processes, payload {payload}", flush=True)
-            dp, dst, rates, codes = run_nodes(rec, cams, work, args.seconds, payload)
-            dev = evaluate(rec, dp, work / f"nodes{n}-{payload}")
-            lat_l, lat_d = local["latency_ms"], dst.get("latency_ms", {})
-            row[payload] = {
-                "poses": len(dp), "mean_m": mean_error(dev), "lt_0.10": dev["markers"]["Avg"]["lt_0.10"],
-                "latency_ms": lat_d, "fps": dst.get("fps"),
-                "bytes_per_s_per_camera": {c: r["bytes_per_s"] for c, r in rates.items()},
-                "messages_per_s": {c: r["messages_per_s"] for c, r in rates.items()},
-                "added_p50_ms": round(lat_d.get("p50", float("nan")) - lat_l.get("p50", float("nan")), 2),
-                "added_p99_ms": round(lat_d.get("p99", float("nan")) - lat_l.get("p99", float("nan")), 2),
-                "accuracy_delta_m": None if None in (mean_error(dev), local["mean_m"])
-                else round(mean_error(dev) - local["mean_m"], 4),
-                "lost_pct": dev["markers"]["Avg"]["lost_pct"],
-                "transport": dst.get("transport"), "exit_codes": codes,
-            }  # fmt: skip
+        row = {"cameras": n}
         results.append(row)
-        print(json.dumps(row, indent=1), flush=True)
+        for mode in args.mode.split(","):
+            sections = daemon_sections(mode, args.particles, args.tolerance)
+            runs = {"local": [], **{p: [] for p in payloads}}
+            poses = {"local": [], **{p: [] for p in payloads}}
+            for i in range(args.repeat):
+                for path in ["local", *payloads]:
+                    tag = f"{mode}{n}-{path}-{i + 1}"
+                    print(f"{n} cameras, {mode}, run {i + 1}/{args.repeat}: {path}", flush=True)
+                    before = load_average()
+                    if path == "local":
+                        ps, st = run_local(rec, cams, work, args.seconds, sections, tag)
+                        r = summarise(rec, ps, st, work / tag)
+                    else:
+                        ps, st, rates, codes = run_nodes(rec, cams, work, args.seconds, path, sections, tag)
+                        r = summarise(rec, ps, st, work / tag)
+                        r.update({"bytes_per_s_per_camera": {c: v["bytes_per_s"] for c, v in rates.items()},
+                                  "messages_per_s": {c: v["messages_per_s"] for c, v in rates.items()},
+                                  "transport": st.get("transport"), "exit_codes": codes})  # fmt: skip
+                    r["load_before"], r["load_after"] = before, load_average()
+                    runs[path].append(r)
+                    poses[path].append(ps)
+                    keys = ("poses", "mean_m", "lost_pct", "latency_ms", "drops", "load_before", "load_after")
+                    print(json.dumps({k: r[k] for k in keys}), flush=True)
+            row[mode] = {"sections": sections, "local": runs["local"]}
+            for path in payloads:
+                summary = aggregate(runs["local"], runs[path], poses["local"], poses[path])
+                row[mode][path] = {"runs": runs[path], "summary": summary}
+            if args.json:
+                Path(args.json).write_text(json.dumps(results, indent=1) + "\n")
+        summaries = {m: {p: row[m][p]["summary"] for p in payloads} for m in args.mode.split(",")}
+        print(json.dumps(summaries, indent=1), flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=1) + "\n")
     print(f"work folder: {work}")
