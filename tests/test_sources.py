@@ -140,8 +140,9 @@ def test_recording_cameras_keep_their_recorded_phases(tmp_path):
         raise AssertionError(f"{s.name}: no frame in 10 s")
 
     def joins_at_the_frame_due(f, o0, o1):
-        """f (the first frame after an open in [o0, o1]) is k1's frame due then on a's clock."""
-        assert f.t >= 3.0 + (o0 - a1) - 1e-6, "a frame already past when it opened"
+        """f (the first frame after an open in [o0, o1]) is k1's frame due then on a's clock,
+        or the one before when that was due less than half a period (16.7 ms) before."""
+        assert f.t >= 3.0 + (o0 - a1) - 0.033333 / 2 - 1e-6, "a frame already past when it opened"
         assert f.t - 0.033333 < 3.0 + (o1 - a0) + 1e-6, "skipped the frame due when it opened"
 
     time.sleep(0.005)
@@ -164,6 +165,31 @@ def test_recording_cameras_keep_their_recorded_phases(tmp_path):
     joins_at_the_frame_due(fb, r0, r1)
     a.close()
     b.close()
+
+
+def test_recording_cameras_opened_together_start_at_their_first_frames(tmp_path):
+    """The camera with the recording's first frame opened just after another started the replay
+    clock (that frame then due a few ms before) delivers that first frame, not its second: it
+    skipped it before, and which camera skipped depended on which capture thread opened first."""
+    cams = small_cams()
+    w = RecordingWriter(tmp_path / "rec", cams)
+    depth = {c.name: np.full((c.height, c.width), 1500, np.uint16) for c in cams}
+    for i in range(10):  # k1 is recorded 9 ms before k0, as in a simulated rig
+        w.add_frame("k0", round(2.0309 + 0.033333 * i, 6), depth["k0"])
+        w.add_frame("k1", round(2.0216 + 0.033333 * i, 6), depth["k1"])
+    w.close()
+    a = base.create("recording", "k0", cams[0], path=str(tmp_path / "rec"))
+    b = base.create("recording", "k1", cams[1], path=str(tmp_path / "rec"))
+    a.open()  # starts the clock at k1's first frame (the recording's first)
+    time.sleep(0.004)
+    b.open()  # 4 ms later: k1's first frame is 4 ms overdue
+    try:
+        fb = b.read(1.0)
+        fa = a.read(1.0)
+        assert (fb.seq, fb.t) == (0, 2.0216) and (fa.seq, fa.t) == (0, 2.0309)
+    finally:
+        a.close()
+        b.close()
 
 
 def test_recording_source_loop_keeps_time_increasing(tmp_path):

@@ -131,7 +131,9 @@ class RecordedSource(Source):
         """Pace by the recording's shared replay clock: the first of its sources to open
         starts it; a source that opens while it runs (the other cameras, a reopened one)
         joins it at the frame now due, so the cameras keep the phases they were recorded
-        with. A clock past the end of a recording that does not loop is started afresh."""
+        with; a frame due less than half a frame period before the source opens is still
+        delivered, so that cameras opened together start at their first frames. A clock past
+        the end of a recording that does not loop is started afresh."""
         key = (str(Path(path).resolve()), self._speed)
         end = max(e[-1].t for e in rec.frames.values() if e) - self._t0
         times = np.array([e.t for e in rec.frames[self._cam]])
@@ -147,7 +149,10 @@ class RecordedSource(Source):
                     offset = max(0.0, math.floor((t_now - times[0]) / lap)) * lap
                     if t_now > times[-1] + offset:
                         offset += lap
-                i = int(np.searchsorted(times + offset, t_now))
+                # a frame due less than half a period ago is still delivered (late by that much):
+                # cameras opened together all start at their first frame, whichever opened first
+                grace = 0.5 * (times[-1] - times[0]) / (len(times) - 1) if len(times) > 1 else 0.0
+                i = int(np.searchsorted(times + offset, t_now - grace))
                 if i < len(times):  # frames of this camera are still to come: join
                     self._start, self._i, self._offset = start, i, offset
                     return
