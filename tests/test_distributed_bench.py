@@ -26,7 +26,8 @@ def test_the_fixed_mode_is_a_valid_config_with_fixed_work_and_no_skipping(tmp_pa
     p = cfg.pipeline
     assert p.anytime is False and p.just_in_time is False and p.stall_s == 5.0
     assert p.track_queue >= 100000 and p.publish_queue >= 100000
-    assert cfg.grouping.tolerance == 0.02 and cfg.grouping.max_ready >= 100000
+    assert cfg.grouping.tolerance == 0.02 and cfg.grouping.deadline == 0.4
+    assert cfg.grouping.max_ready >= 100000
     assert cfg.tracker.particles == 300
     d = _config(tmp_path, bench.daemon_sections("default"))
     assert d.pipeline.anytime is True and d.pipeline.just_in_time is True and d.pipeline.stall_s == 5.0

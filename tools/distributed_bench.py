@@ -127,8 +127,9 @@ def rec_span(rec):
 # Sections both daemons of a run get, per mode. ``stall_s``: a fusion node's camera waiting for
 # its node's first frame (played from ``start_at``, 8 s after the fusion node answers) is not
 # reopened meanwhile (after 3 x stall_s), which missed the first frames; the local run gets the same.
-def daemon_sections(mode, particles=500, tolerance=0.025):
-    """The config lines (YAML) the local run and the fusion node share in ``mode``."""
+def daemon_sections(mode, particles=500, tolerance=0.025, speed=1.0):
+    """The config lines (YAML) the local run and the fusion node share in ``mode``; ``speed``:
+    the recording's playback speed (fixed mode), the grouping's times scaled to it."""
     if mode == "default":
         return ["pipeline: {stall_s: 5.0}"]
     if mode != "fixed":
@@ -139,42 +140,47 @@ def daemon_sections(mode, particles=500, tolerance=0.025):
         "pipeline: {stall_s: 5.0, anytime: false, just_in_time: false, track_queue: 100000,"
         " publish_queue: 100000}",
         # a window wide enough that each group is the cameras' frames of one period, whatever the
-        # jitter of their arrival; finished groups wait for fusion, none dropped
-        f"grouping: {{tolerance: {float(tolerance)}, max_ready: 100000, max_pending: 64}}",
+        # jitter of their arrival, and a deadline long enough that a frame delayed by the load
+        # still joins its group; finished groups wait for fusion, none dropped
+        f"grouping: {{rate_hz: {30.0 * speed:g}, tolerance: {tolerance / speed:g}, "
+        f"deadline: {max(0.4, 2 * tolerance / speed):g}, dead_after: {max(0.5, 4 * tolerance / speed):g}, "
+        "max_ready: 100000, max_pending: 64}",
         f"tracker: {{particles: {int(particles)}}}",
     ]
 
 
-def run_local(rec, cams, work, seconds, sections=(), tag="local"):
+def run_local(rec, cams, work, seconds, sections=(), tag="local", speed=1.0):
     port = free_udp_port()
     cfg = work / f"{tag}.yaml"
     lines = [f"rig: {rec / 'rig.yaml'}", f"subject: {rec / 'subject.yaml'}", *sections, "cameras:"]
-    lines += [f"  - {{name: {c}, source: recording, path: {rec}}}" for c in cams]
+    lines += [f"  - {{name: {c}, source: recording, path: {rec}, options: {{speed: {speed:g}}}}}"
+              for c in cams]  # fmt: skip
     cfg.write_text("\n".join(lines) + "\n")
     log = open(work / f"{tag}.log", "w")
     p = mdcad("run", "--config", str(cfg), "--port", str(port), log=log)
     try:
         wait_status(port, 180)
         t0, t1 = rec_span(rec)
-        poses, st = collect(port, t1 - 0.2, seconds + 120)
+        poses, st = collect(port, t1 - 0.2, seconds / speed + 120)
     finally:
         stop(p)
         log.close()
     return poses, st
 
 
-def start_node(stem, rec, cam, payload, start_at, ep, procs, logs):
+def start_node(stem, rec, cam, payload, start_at, ep, procs, logs, speed=1.0):
     """Start ``mdcad node`` for camera ``cam`` of ``rec`` (config ``stem``.yaml, log ``stem``.log),
     connected to ``ep``; appends its process and log to ``procs`` and ``logs``."""
     nf = stem.with_suffix(".yaml")
     nf.write_text(f"node: {{name: node-{cam}, cameras: [{cam}], payload: {payload}, start_at: {start_at}}}\n"
-                  f"rig: {rec / 'rig.yaml'}\ncameras: [{{name: {cam}, source: recording, path: {rec}}}]\n"
+                  f"rig: {rec / 'rig.yaml'}\ncameras: [{{name: {cam}, source: recording, path: {rec}, "
+                  f"options: {{speed: {speed:g}}}}}]\n"
                   f"transport: {{connect: [{ep}]}}\n")  # fmt: skip
     logs.append(open(stem.with_suffix(".log"), "w"))
     procs.append(mdcad("node", "--config", str(nf), log=logs[-1]))
 
 
-def run_nodes(rec, cams, work, seconds, payload, sections=(), tag=None):
+def run_nodes(rec, cams, work, seconds, payload, sections=(), tag=None, speed=1.0):
     tag = tag or f"fusion-{payload}"
     zport, port = free_tcp_port(), free_udp_port()
     ep = f"tcp/127.0.0.1:{zport}"
@@ -189,9 +195,9 @@ def run_nodes(rec, cams, work, seconds, payload, sections=(), tag=None):
         wait_status(port, 180)
         start_at = time.time() + 8.0  # every node plays the recording from t = 0 at this wall-clock time
         for c in cams:
-            start_node(work / f"{tag}-node-{c}", rec, c, payload, start_at, ep, procs, logs)
+            start_node(work / f"{tag}-node-{c}", rec, c, payload, start_at, ep, procs, logs, speed)
         t0, t1 = rec_span(rec)
-        poses, st = collect(port, t1 - 0.2, seconds + 120)
+        poses, st = collect(port, t1 - 0.2, seconds / speed + 120)
     finally:
         codes = [stop(p) for p in reversed(procs)]
         for f in logs:
@@ -427,9 +433,11 @@ def main(argv=None):
     ap.add_argument("--repeat", type=int, default=3, help="live runs of each kind (default 3; medians)")
     ap.add_argument("--particles", type=int, default=500, help="fixed mode: particles per partition (500)")
     ap.add_argument("--tolerance", type=float, default=0.025, help="fixed mode: grouping window (s)")
+    ap.add_argument("--speed", type=float, default=1.0, help="fixed mode: playback speed of the recording "
+                    "(1: real time; less where the machine cannot track every frame at 30 Hz)")
     args = ap.parse_args(argv)
-    if args.repeat < 1 or args.particles < 1 or not args.tolerance > 0:
-        ap.error("--repeat and --particles must be at least 1 and --tolerance positive")
+    if args.repeat < 1 or args.particles < 1 or not args.tolerance > 0 or not 0 < args.speed <= 4:
+        ap.error("--repeat and --particles must be at least 1, --tolerance positive, --speed in (0, 4]")
     for m in args.mode.split(","):
         if m not in ("default", "fixed"):
             ap.error(f"--mode: unknown mode {m!r} (default, fixed)")
@@ -461,7 +469,8 @@ def main(argv=None):
         row = {"cameras": n}
         results.append(row)
         for mode in args.mode.split(","):
-            sections = daemon_sections(mode, args.particles, args.tolerance)
+            speed = args.speed if mode == "fixed" else 1.0
+            sections = daemon_sections(mode, args.particles, args.tolerance, speed)
             runs = {"local": [], **{p: [] for p in payloads}}
             poses = {"local": [], **{p: [] for p in payloads}}
             for i in range(args.repeat):
@@ -470,10 +479,11 @@ def main(argv=None):
                     print(f"{n} cameras, {mode}, run {i + 1}/{args.repeat}: {path}", flush=True)
                     before = load_average()
                     if path == "local":
-                        ps, st = run_local(rec, cams, work, args.seconds, sections, tag)
+                        ps, st = run_local(rec, cams, work, args.seconds, sections, tag, speed)
                         r = summarise(rec, ps, st, work / tag)
                     else:
-                        ps, st, rates, codes = run_nodes(rec, cams, work, args.seconds, path, sections, tag)
+                        ps, st, rates, codes = run_nodes(rec, cams, work, args.seconds, path, sections, tag,
+                                                         speed)
                         r = summarise(rec, ps, st, work / tag)
                         r.update({"bytes_per_s_per_camera": {c: v["bytes_per_s"] for c, v in rates.items()},
                                   "messages_per_s": {c: v["messages_per_s"] for c, v in rates.items()},
@@ -483,7 +493,7 @@ def main(argv=None):
                     poses[path].append(ps)
                     keys = ("poses", "mean_m", "lost_pct", "latency_ms", "drops", "load_before", "load_after")
                     print(json.dumps({k: r[k] for k in keys}), flush=True)
-            row[mode] = {"sections": sections, "local": runs["local"]}
+            row[mode] = {"sections": sections, "speed": speed, "local": runs["local"]}
             for path in payloads:
                 summary = aggregate(runs["local"], runs[path], poses["local"], poses[path])
                 row[mode][path] = {"runs": runs[path], "summary": summary}
