@@ -125,7 +125,7 @@ def rec_span(rec):
 
 
 # Sections both daemons of a run get, per mode. ``stall_s``: a fusion node's camera waiting for
-# its node's first frame (played from ``start_at``, 8 s after the fusion node answers) is not
+# its node's first frame (played from ``start_at``, 12 s after the fusion node answers) is not
 # reopened meanwhile (after 3 x stall_s), which missed the first frames; the local run gets the same.
 def daemon_sections(mode, particles=500, tolerance=0.025, speed=1.0):
     """The config lines (YAML) the local run and the fusion node share in ``mode``; ``speed``:
@@ -193,7 +193,7 @@ def run_nodes(rec, cams, work, seconds, payload, sections=(), tag=None, speed=1.
     procs = [mdcad("run", "--config", str(cfg), "--port", str(port), log=logs[0])]
     try:
         wait_status(port, 180)
-        start_at = time.time() + 8.0  # every node plays the recording from t = 0 at this wall-clock time
+        start_at = time.time() + 12.0  # the nodes play t = 0 then (a loaded machine starts them slowly)
         for c in cams:
             start_node(work / f"{tag}-node-{c}", rec, c, payload, start_at, ep, procs, logs, speed)
         t0, t1 = rec_span(rec)
