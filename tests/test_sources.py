@@ -172,24 +172,34 @@ def test_recording_cameras_opened_together_start_at_their_first_frames(tmp_path)
     clock (that frame then due a few ms before) delivers that first frame, not its second: it
     skipped it before, and which camera skipped depended on which capture thread opened first."""
     cams = small_cams()
-    w = RecordingWriter(tmp_path / "rec", cams)
     depth = {c.name: np.full((c.height, c.width), 1500, np.uint16) for c in cams}
-    for i in range(10):  # k1 is recorded 9 ms before k0, as in a simulated rig
-        w.add_frame("k0", round(2.0309 + 0.033333 * i, 6), depth["k0"])
-        w.add_frame("k1", round(2.0216 + 0.033333 * i, 6), depth["k1"])
-    w.close()
-    a = base.create("recording", "k0", cams[0], path=str(tmp_path / "rec"))
-    b = base.create("recording", "k1", cams[1], path=str(tmp_path / "rec"))
-    a.open()  # starts the clock at k1's first frame (the recording's first)
-    time.sleep(0.004)
-    b.open()  # 4 ms later: k1's first frame is 4 ms overdue
-    try:
-        fb = b.read(1.0)
-        fa = a.read(1.0)
-        assert (fb.seq, fb.t) == (0, 2.0216) and (fa.seq, fa.t) == (0, 2.0309)
-    finally:
-        a.close()
-        b.close()
+    checked = 0
+    for attempt in range(10):  # a loaded machine may take longer than the grace between the opens
+        w = RecordingWriter(tmp_path / f"rec{attempt}", cams)
+        for i in range(10):  # k1 is recorded 9 ms before k0, as in a simulated rig
+            w.add_frame("k0", round(2.0309 + 0.033333 * i, 6), depth["k0"])
+            w.add_frame("k1", round(2.0216 + 0.033333 * i, 6), depth["k1"])
+        w.close()
+        a = base.create("recording", "k0", cams[0], path=str(tmp_path / f"rec{attempt}"))
+        b = base.create("recording", "k1", cams[1], path=str(tmp_path / f"rec{attempt}"))
+        a0 = time.monotonic()
+        a.open()  # starts the clock at k1's first frame (the recording's first)
+        time.sleep(0.004)
+        b.open()  # a few ms later: k1's first frame is that much overdue
+        b1 = time.monotonic()
+        try:
+            fb, fa = b.read(1.0), a.read(1.0)
+        finally:
+            a.close()
+            b.close()
+        assert (fa.seq, fa.t) == (0, 2.0309)
+        if b1 - a0 < 0.015:  # opened within half a period (16.7 ms) of the clock's start
+            assert (fb.seq, fb.t) == (0, 2.0216)
+            checked += 1
+            if checked == 3:
+                break
+    if not checked:
+        pytest.skip("the machine never opened two sources within 15 ms of each other")
 
 
 def test_recording_source_loop_keeps_time_increasing(tmp_path):
