@@ -300,12 +300,13 @@ def aggregate(local_runs, node_runs, local_poses, node_poses):
     return out
 
 
-def offline_check(rec, payloads, max_frames=None):
+def offline_check(rec, payloads, max_frames=None, floor_fit=True):
     """The same recording through the sensor-node data path and through local cameras, with no
     timing involved: every frame of every camera is encoded on a node's side (its per-camera
     fusion stage for ``cloud``), decoded as the fusion node does, fused and tracked with the same
     seed; against the local path's clouds and poses. Returns per payload the mean marker error of
-    each path, the largest cloud difference, and the message size per camera (bytes per frame)."""
+    each path, the largest cloud difference, and the message size per camera (bytes per frame).
+    ``floor_fit=False``: both sides without the fitted floor plane (``fusion.floor_fit``)."""
     import numpy as np
 
     from mdcad.distributed import wire as W
@@ -324,8 +325,9 @@ def offline_check(rec, payloads, max_frames=None):
         r = open_offline(rec)
         names = [c.name for c in r.cameras]
         cams = {c.name: c for c in r.cameras}
-        node_fusion = Fusion(r.cameras, FusionConfig())  # what each node runs (the whole rig's views)
-        fusion = Fusion(r.cameras, FusionConfig())
+        fcfg = FusionConfig(floor_fit=floor_fit)
+        node_fusion = Fusion(r.cameras, fcfg)  # what each node runs (the whole rig's views)
+        fusion = Fusion(r.cameras, fcfg)
         tracker = Tracker(TrackerConfig(), r.cameras, subject=r.subject)
         sizes = {c: [] for c in names}
 
@@ -428,6 +430,8 @@ def main(argv=None):
                     "a fusion side without a tracker (transit time, bytes/s per camera)")
     ap.add_argument("--offline", action="store_true", help="only the timing-free check of the data path "
                     "(the same recording tracked through nodes' messages and locally, deterministic)")
+    ap.add_argument("--no-floor-fit", action="store_true", help="--offline: both sides without the fitted "
+                    "floor plane (fusion.floor_fit: false), the cloud payload's one difference")
     ap.add_argument("--mode", default="default,fixed", help="live runs: default (the daemon as configured "
                     "out of the box, anytime), fixed (a fixed work per frame, no group skipped) or both")
     ap.add_argument("--repeat", type=int, default=3, help="live runs of each kind (default 3; medians)")
@@ -462,7 +466,8 @@ def main(argv=None):
             continue
         if args.offline:
             print(f"{n} cameras: offline check of the data path", flush=True)
-            row = {"cameras": n, "offline": offline_check(rec, args.payload.split(","))}
+            row = {"cameras": n, "offline": offline_check(rec, args.payload.split(","),
+                                                          floor_fit=not args.no_floor_fit)}
             results.append(row)
             print(json.dumps(row, indent=1), flush=True)
             continue
