@@ -13,7 +13,7 @@ from mdcad.errors import ConfigError, RecordingError, SourceError
 from mdcad.formats import recording_format
 from mdcad.formats.v1 import Recording, RecordingWriter
 from mdcad.geometry import Camera, look_at
-from mdcad.sensors import base
+from mdcad.sensors import base, recorded
 from mdcad.sensors.base import FrameChecker, SourceStats
 from mdcad.sensors.recorded import open_offline
 
@@ -182,9 +182,8 @@ def test_recording_cameras_opened_together_start_at_their_first_frames(tmp_path)
         w.close()
         a = base.create("recording", "k0", cams[0], path=str(tmp_path / f"rec{attempt}"))
         b = base.create("recording", "k1", cams[1], path=str(tmp_path / f"rec{attempt}"))
-        a0 = time.monotonic()
         a.open()  # starts the clock at k1's first frame (the recording's first)
-        time.sleep(0.004)
+        start = recorded._CLOCKS[(str((tmp_path / f"rec{attempt}").resolve()), 1.0)]
         b.open()  # a few ms later: k1's first frame is that much overdue
         b1 = time.monotonic()
         try:
@@ -193,7 +192,7 @@ def test_recording_cameras_opened_together_start_at_their_first_frames(tmp_path)
             a.close()
             b.close()
         assert (fa.seq, fa.t) == (0, 2.0309)
-        if b1 - a0 < 0.015:  # opened within half a period (16.7 ms) of the clock's start
+        if b1 - start < 0.015:  # joined within half a period (16.7 ms) of the clock's start
             assert (fb.seq, fb.t) == (0, 2.0216)
             checked += 1
             if checked == 3:
