@@ -130,7 +130,9 @@ fusion:                    # depth -> one segmented person cloud in the world fr
   # cluster_tolerance: 0.05  # Euclidean clustering cell
   # min_cluster_points: 30 # smaller clusters are noise
   # max_people: 1          # clusters reported; the cloud is the first
-  # search_radius: 1.0     # keep following a cluster within this of its last position
+  # search_radius: 1.0     # keep following the cluster nearest its last position within this
+  # candidates: 2          # other person-shaped clusters sent with the cloud, for the tracker to compare
+  #                        # at (re-)initialisation and to follow (0 = off: the cloud alone)
   # person_min_height: 0.9 # a person's top is at least this high...
   # person_max_height: 2.4 # ...and at most this high
   # person_max_width: 2.2  # horizontal extent at most (arms spread)
@@ -173,6 +175,9 @@ tracker:                   # annealed partitioned particle filter (paper IV)
   #                        # (a constant-velocity hypothesis for fast motion; 0 = random walk alone)
   # lost_score: 0.45       # a frame is lost when fewer than this fraction of points is explained...
   # lost_frames: 3         # ...and that many lost frames in a row re-initialise the track
+  # candidates: true       # at each (re-)initialisation fit every person-shaped cluster the fusion sent
+  #                        # (fusion.candidates) and keep the best explained; while tracking follow the nearest
+  # candidate_switch: 0.3  # ...a candidate this much nearer the track's pelvis than the cloud sent first (m)
   # verify_frames: 30      # after an initialisation, a nearly as good opposite heading is tracked
   #                        # beside the best for this many frames and the better kept (0 = never)
   # redetect_points: 30    # a limb with this many unexplained points in reach (and 1.5x what it explains)

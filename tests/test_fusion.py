@@ -441,6 +441,37 @@ def test_follows_the_tracked_person_of_two(scene2):
     assert abs(fusion.fuse(depths).points[:, 1].mean() + 0.8) < 0.15
 
 
+def test_other_people_go_with_the_cloud_as_candidates_and_follow_switches(scene2):
+    cams = rig(2)
+    depths = {c.name: render(c, people=((0.0, -0.8), (0.2, 0.9)))[0] for c in cams}
+    fusion = Fusion(cams, FusionConfig(candidates=2))
+    fusion.previous = np.array([0.0, -0.8, 1.0])
+    cloud = fusion.fuse(depths)
+    assert abs(cloud.points[:, 1].mean() + 0.8) < 0.15
+    (cand,) = cloud.extra["candidates"]
+    assert abs(cand["centroid"][1] - 0.9) < 0.15 and abs(cand["points"][:, 1].mean() - 0.9) < 0.15
+    assert cand["static"] is not None and len(cand["static"]) == len(cand["points"])
+    fusion.follow(cand["centroid"])  # the tracker took the other person
+    cloud = fusion.fuse(depths)
+    assert abs(cloud.points[:, 1].mean() - 0.9) < 0.15
+    assert abs(cloud.extra["candidates"][0]["centroid"][1] + 0.8) < 0.15
+    assert "candidates" not in Fusion(cams, FusionConfig(candidates=0)).fuse(depths).extra
+    with pytest.raises(ValueError, match="candidates"):
+        FusionConfig(candidates=-1)
+
+
+def test_select_people_keeps_the_nearest_not_the_largest_near_the_last_position():
+    rng = np.random.default_rng(4)
+    person = rng.uniform([-0.2, -0.2, 0.0], [0.2, 0.2, 1.8], (300, 3))
+    shelf = rng.uniform([-0.5, -0.3, 0.0], [0.5, 0.3, 1.9], (3000, 3)) + [0.9, 0, 0]  # 0.9 m away
+    pts = np.concatenate([person, shelf])
+    labels, count = euclidean_clusters(pts, 0.1, 20)
+    cl = describe_clusters(pts, labels, count)
+    assert [c.size for c in cl] == [3000, 300] and all(c.person for c in cl)
+    assert select_people(cl, previous=np.array([0.05, 0.0, 1.0]))[0].size == 300
+    assert select_people(cl)[0].size == 3000  # with no last position the largest
+
+
 def test_voxel_method_keeps_camera_ids(scene2):
     cams, depths, _ = scene2
     cloud = Fusion(cams, FusionConfig(method="voxel", voxel_size=0.04)).fuse(depths)

@@ -142,6 +142,9 @@ class FusionConfig:
     min_cluster_points: int = 30
     max_people: int = 1  # clusters reported in extra["people"]; the cloud is the first
     search_radius: float = 1.0  # keep following a cluster within this of the last position
+    # other person-shaped clusters sent with the cloud (extra["candidates"]) for the tracker to
+    # compare at (re-)initialisation and to follow (0 = off: the cloud alone)
+    candidates: int = 2
     person_min_height: float = 0.9  # a person cluster's top is this high above the floor...
     person_max_height: float = 2.4  # ...and no higher
     person_max_width: float = 2.2  # horizontal extent at most (arms spread)
@@ -178,9 +181,9 @@ class FusionConfig:
         if self.method not in ("stride", "voxel"):
             bad("method", f"must be 'stride' or 'voxel', got {self.method!r}")
         for key in ("factor", "voxel_stride", "background_frames", "min_cluster_points", "max_people",
-                    "min_views", "floor_fit_every"):  # fmt: skip
+                    "min_views", "floor_fit_every", "candidates"):  # fmt: skip
             v = getattr(self, key)
-            low = 0 if key in ("background_frames", "min_views") else 1
+            low = 0 if key in ("background_frames", "min_views", "candidates") else 1
             if isinstance(v, bool) or not isinstance(v, int) or v < low:
                 bad(key, f"must be an integer >= {low}, got {v!r}")
         if math.isqrt(self.factor) ** 2 != self.factor:
@@ -281,6 +284,7 @@ class Fusion:
         for cam in cameras:
             self.set_camera(cam)
         self.previous: np.ndarray | None = None  # (3,) last person centroid
+        self._follow: np.ndarray | None = None  # set by follow(): the cluster the tracker took instead
         self.groups = 0
         cfg = self.config
         # the floor plane: height above it = floor_n . p + floor_d (world z = 0 until fitted)
@@ -538,14 +542,26 @@ class Fusion:
                     if c.person and np.mean(cell_static[labels == c.label]) >= cfg.static_person_max:
                         c.person = False
             centre = self._centre
+            follow, self._follow = self._follow, None
+            if follow is not None:  # the tracker follows another cluster than the last one sent first
+                self.previous = follow
             people = select_people(clusters, previous=self.previous, centre=centre,
-                                   search_radius=cfg.search_radius, max_people=cfg.max_people)  # fmt: skip
+                                   search_radius=cfg.search_radius, max_people=max(cfg.max_people,
+                                                                                   1 + cfg.candidates))  # fmt: skip
             extra["people"] = [{"centroid": c.centroid.tolist(), "size": c.size, "lo": c.lo.tolist(),
-                                "hi": c.hi.tolist()} for c in people]  # fmt: skip
+                                "hi": c.hi.tolist()} for c in people[: cfg.max_people]]  # fmt: skip
             if people:
                 keep = attach_parts(points, labels, people[0], clusters, cfg.attach_margin, others=full)
                 self.previous = people[0].centroid.copy()
                 extra["person"] = self.previous.tolist()
+                cands = []
+                for c in people[1 : 1 + cfg.candidates]:
+                    m = attach_parts(points, labels, c, clusters, cfg.attach_margin, others=full)
+                    cp = points[m].astype(np.float32)
+                    cands.append({"centroid": c.centroid.copy(), "points": cp,
+                                  "static": None if self.static is None else self.static.lookup(cp, t)})  # fmt: skip
+                if cands:
+                    extra["candidates"] = cands
             else:
                 keep = np.zeros(len(points), bool)
             if self.static is not None:
@@ -712,6 +728,15 @@ class Fusion:
     def reset(self) -> None:
         """Forget the last person position (after the track is lost); the static map stays."""
         self.previous = None
+        self._follow = None
+
+    def follow(self, centroid) -> None:
+        """From the next group on, send first the person-shaped cluster nearest ``centroid``
+        (``(3,)`` world metres): the tracker took that candidate of ``extra["candidates"]``
+        instead of the cluster sent first (a chair or a shelf it could not fit a body to). The
+        cluster sent first is the one the static map does not learn. Safe to call from another
+        thread (one reference is swapped)."""
+        self._follow = np.array(centroid, dtype=np.float64).reshape(3)
 
     def stats(self) -> dict[str, dict]:
         """Per camera: frames, skipped (garbage frames), skip_run (garbage frames in a row),

@@ -293,9 +293,9 @@ def select_people(clusters: list[Cluster], *, previous: np.ndarray | None = None
                   max_people: int = 1) -> list[Cluster]:  # fmt: skip
     """Pick the person(s) among described clusters (person-shaped only).
 
-    The first is the largest person-shaped cluster whose centroid lies within
-    ``search_radius`` (horizontal) of ``previous`` (the last position), or, with no such
-    cluster, the largest near ``centre`` (ties of size go to the nearer one). Up to
+    The first is the person-shaped cluster nearest ``previous`` (the last position; horizontal
+    distance) within ``search_radius``, or, with no such cluster, the largest near ``centre``
+    (ties of size go to the nearer one). Up to
     ``max_people - 1`` further person-shaped clusters follow by size.
     """
     cand = [c for c in clusters if c.person]
@@ -308,8 +308,8 @@ def select_people(clusters: list[Cluster], *, previous: np.ndarray | None = None
     first = None
     if previous is not None:
         near = [c for c in cand if hdist(c, previous) <= search_radius]
-        if near:
-            first = max(near, key=lambda c: (c.size, -hdist(c, previous)))
+        if near:  # the nearest: a larger cluster close by (a shelf, a passer-by) does not take over
+            first = min(near, key=lambda c: (hdist(c, previous), -c.size))
     if first is None:
         ref = centre if centre is not None else np.zeros(3)
         first = max(cand, key=lambda c: (c.size, -hdist(c, ref)))

@@ -109,6 +109,7 @@ def build_pipeline(cfg: Config) -> PipelineParts:
     grouper = FrameGrouper([c.name for c in cameras], grouping)
     fusion = Fusion(cameras, cfg.fusion)
     tracker = AnytimeTracker(cfg.tracker, cameras, subject)  # the work per frame set by the budget
+    tracker.on_follow = fusion.follow  # the tracker took another person-shaped cluster: fuse it first
     return PipelineParts(
         sources, {c.name: c for c in cameras}, grouper, fusion.fuse_group, tracker, sim, fusion.reset,
         backend, _transport(cfg),

@@ -120,11 +120,12 @@ class AnytimeTracker(Tracker):
                 self.low = low
             return
         frames = self.reinit_frames(self._unfinished[0].points) if due else 0.0
-        inits = self._initialisations
+        inits, compared = self._initialisations, self.comparison_searches
         super().finish()
         if self._initialisations != inits:
-            # what it cost beyond a tracked frame, paid by the frames after it (module docstring)
-            self._debt += max(0.0, frames - 1.0)
+            # what it cost beyond a tracked frame, paid by the frames after it (module docstring);
+            # the searches that compared other clusters (tracker.candidates) cost as much each
+            self._debt += max(0.0, frames * (1 + self.comparison_searches - compared) - 1.0)
             if self.low >= self.config.lost_frames:
                 log.info("re-initialisation did not recover the track; the next in %.0f frames or more",
                          self._debt)  # fmt: skip

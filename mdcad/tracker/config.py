@@ -323,6 +323,12 @@ class TrackerConfig:
     body_fit: the online fit of the body's dimensions to the cloud, ``subject.yaml`` or the
         height's standard proportions as its prior (:class:`~mdcad.tracker.bodyfit.BodyFitConfig`).
     clutter: the clutter term for points of the static scene (:class:`ClutterConfig`).
+    candidates: compare the other person-shaped clusters the fusion sends with the cloud
+        (``fusion.candidates``): at every (re-)initialisation each is initialised on and the
+        best explained kept, and while tracking the cluster nearest the track is followed
+        (False: the cloud sent first alone).
+    candidate_switch: while tracking, a candidate is followed instead of the cloud sent
+        first when its centroid is nearer the track's pelvis by more than this (m).
     """
 
     particles: int = 2000
@@ -349,9 +355,16 @@ class TrackerConfig:
     proposals: ProposalsConfig = field(default_factory=ProposalsConfig)
     body_fit: BodyFitConfig = field(default_factory=BodyFitConfig)
     clutter: ClutterConfig = field(default_factory=ClutterConfig)
+    candidates: bool = True
+    candidate_switch: float = 0.3
 
     def __post_init__(self):
         from mdcad.model.kinematics import PARTITIONS
+
+        if not isinstance(self.candidates, bool):
+            raise ValueError(f"tracker.candidates must be true or false, got {self.candidates!r}")
+        if not self.candidate_switch >= 0:
+            raise ValueError(f"tracker.candidate_switch must be >= 0, got {self.candidate_switch}")
 
         if self.particles < 10:
             raise ValueError(f"tracker.particles must be >= 10, got {self.particles}")

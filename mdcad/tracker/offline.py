@@ -85,6 +85,51 @@ def iter_groups(frames: Iterable[Frame], cameras: list[str],
     return offline_groups(frames, cameras, config)
 
 
+class FollowHints:
+    """The tracker's follow hints (``Tracker.on_follow``: it took another person-shaped cluster
+    than the one the fusion sent first) handed to the fusion at a fixed delay of ``lag`` groups:
+    the fusion runs ahead of the tracker on its own thread, and a hint given while tracking
+    group i reaches the fusion of group i + ``lag`` whatever the threads' timing, so an
+    offline run repeats exactly. The fusion of group j waits until group j - ``lag`` is
+    tracked (``lag`` is more than the clouds fused ahead, so it rarely waits)."""
+
+    def __init__(self, lag: int = 5):
+        self.lag = int(lag)
+        self.step = 0  # the group being tracked
+        self._hints: dict[int, object] = {}
+        self._done = -1
+        self._closed = False
+        self._cond = threading.Condition()
+
+    def post(self, centroid) -> None:
+        with self._cond:
+            self._hints[self.step] = centroid
+
+    def done(self, index: int) -> None:
+        with self._cond:
+            self._done = index
+            self._cond.notify_all()
+
+    def close(self) -> None:
+        with self._cond:
+            self._closed = True
+            self._cond.notify_all()
+
+    def take(self, index: int):
+        """The latest hint given while tracking group ``index - lag`` or before, not taken yet."""
+        want = index - self.lag
+        if want < 0:
+            return None
+        with self._cond:
+            while self._done < want and not self._closed:
+                self._cond.wait(0.1)
+            ready = [k for k in self._hints if k <= want]
+            hint = self._hints[max(ready)] if ready else None
+            for k in ready:
+                del self._hints[k]
+            return hint
+
+
 @dataclass
 class StageTimes:
     """Accumulated seconds per stage and the number of frames.
@@ -123,9 +168,14 @@ def iter_poses(recording, tracker: Tracker, fusion_config: FusionConfig | None =
     fusion = Fusion(recording.cameras, fusion_config or FusionConfig())
     names = [c.name for c in recording.cameras]
     groups = iter_groups(prefetch(recording.frames()), names, grouping)
+    hints = FollowHints()
+    tracker.on_follow = hints.post
 
     def fused() -> Iterator[PointCloud]:
-        for group in groups:
+        for i, group in enumerate(groups):
+            hint = hints.take(i)
+            if hint is not None:
+                fusion.follow(hint)
             t1 = time.perf_counter()
             cloud = fusion.fuse(group.frames, t=group.t, seq=group.seq, missing=group.missing)
             times.fusion += time.perf_counter() - t1
@@ -141,11 +191,14 @@ def iter_poses(recording, tracker: Tracker, fusion_config: FusionConfig | None =
             t2 = time.perf_counter()
             # without overlap the fusion ran in this wait: it is counted as fusion, not reading
             times.read += (t2 - t0) - (0.0 if overlap else times.fusion - fused_before)
+            hints.step = times.frames
             pose = tracker.step(cloud)
+            hints.done(times.frames)
             times.track += time.perf_counter() - t2
             times.frames += 1
             yield cloud, pose
     finally:
+        hints.close()
         clouds.close()
         groups.close()
 

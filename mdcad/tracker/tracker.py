@@ -97,6 +97,11 @@ class Tracker:
         self._initialisations = 0
         self._last_t: float | None = None
         self._unfinished: tuple | None = None  # what finish() needs of the last estimate()
+        self._clouds: list = []  # this frame's clusters: (points, static, centroid); the first sent first
+        self.follow_hint = None  # the centroid of the candidate taken this frame (fusion.follow)
+        self.on_follow = None  # callable(centroid): the driver passes follow hints to the fusion
+        self.candidate_switches = 0
+        self.comparison_searches = 0  # initialisations run to compare clusters (_best_cloud)
 
     # ------------------------------------------------------------------ what it reports
     @property
@@ -193,37 +198,36 @@ class Tracker:
         cfg, filt = self.config, self.filter
         self.frames += 1
         filt.frame = self.frames
-        pts = np.asarray(cloud.points, dtype=np.float32)
-        sel = np.flatnonzero(np.all(np.isfinite(pts), axis=1))
-        if len(sel) > cfg.max_points:
-            sel = sel[np.sort(filt.rng.choice(len(sel), cfg.max_points, replace=False))]
-        pts = pts[sel]
+        pts, static = self._thin(cloud.points, cloud.static)
+        self._clouds = [(pts, static, None)]
+        self.follow_hint = None
+        if cfg.candidates:  # the other person-shaped clusters (fusion.candidates)
+            # thinned by a generator of their own: the track's draws stay those of the cloud alone
+            crng = np.random.default_rng((cfg.seed, 2, self.frames))
+            for c in cloud.extra.get("candidates", ()) if cloud.extra else ():
+                cp, cs = self._thin(c["points"], c.get("static"), crng)
+                if len(cp) >= cfg.filter.min_points:
+                    self._clouds.append((cp, cs, np.asarray(c["centroid"], dtype=np.float64)))
+            if self.h is not None and len(self._clouds) > 1:
+                pts, static = self._follow_nearest(pts, static)
         if len(pts) < cfg.filter.min_points or (self.dims is None and len(pts) < MIN_POINTS_UNKNOWN_BODY):
             self.low += 1
             if self.low >= cfg.lost_frames:
                 self.h = None
             return self._output(cloud, pts, lost=True, score=0.0)
         self._update_dims(pts)
-        static = None
-        if cfg.clutter.enabled and cloud.static is not None and len(cloud.static) == len(cloud.points):
-            static = np.asarray(cloud.static, dtype=bool)[sel]
-            static = static if static.any() else None
-        filt.static = static
-        if static is None:
-            self.lik.set_points(pts)
-        else:  # the clutter term: the static scene's points floored at static_cost (eq. 8)
-            a2 = cfg.alpha**2
-            floor = np.where(static, min(cfg.clutter.static_cost, a2), a2).astype(np.float32)
-            self.lik.set_points(pts, floor)
+        self._set_points(pts, static)
         dt = cloud.t - self._last_t if self._last_t is not None else 0.0
         filt.begin_frame(dt)
         self._last_t = cloud.t
-        frame = TrackFrame(pts, self.frames, cloud.t)
         before = None
         if self.h is None:
+            pts, static = self._best_cloud(pts, static)
+            frame = TrackFrame(pts, self.frames, cloud.t)
             self.initialise(pts)
             self.low = 0
         else:
+            frame = TrackFrame(pts, self.frames, cloud.t)
             before = frame.before = self.h.x.copy()
             filt.predict(self.h, dt)
             filt.track(self.h, pts)
@@ -272,7 +276,14 @@ class Tracker:
         if self.low >= cfg.lost_frames:
             log.info("frame %d: track lost (explained %.2f); re-initialising", frame.index, explained)
             saved = (self.h, self.race.current)
-            score = self.initialise(frame.points)
+            pts, static = frame.points, self.filter.static
+            if len(self._clouds) > 1:  # a better-explained cluster is a new track; the old one is lost
+                pts, static = self._best_cloud(pts, static)
+                if pts is not frame.points:
+                    frame = TrackFrame(pts, frame.index, frame.t)
+                    saved = (None, None)
+                    explained = 0.0
+            score = self.initialise(pts)
             # the shared rule on the explained fractions (higher is better: their negatives)
             if keeps(-explained, -score):
                 self.low = 0 if score >= cfg.lost_score else self.low
@@ -280,6 +291,95 @@ class Tracker:
                 self.h, self.race.current = saved
         self._normal.fill()  # the next frame's diffusion noise
         self._count_filter(t_start, lik_before)
+
+    # ------------------------------------------------------------------ which cluster
+    def _thin(self, points, static, rng=None) -> tuple[np.ndarray, np.ndarray | None]:
+        """The finite points of a cluster thinned to ``max_points`` (a seeded subset: ``rng``, by
+        default the filter's), and their static-scene flags (the clutter term) or None."""
+        cfg = self.config
+        pts = np.asarray(points, dtype=np.float32)
+        sel = np.flatnonzero(np.all(np.isfinite(pts), axis=1))
+        if len(sel) > cfg.max_points:
+            rng = rng if rng is not None else self.filter.rng
+            sel = sel[np.sort(rng.choice(len(sel), cfg.max_points, replace=False))]
+        out = None
+        if cfg.clutter.enabled and static is not None and len(static) == len(pts):
+            out = np.asarray(static, dtype=bool)[sel]
+            out = out if out.any() else None
+        return pts[sel], out
+
+    def _set_points(self, pts: np.ndarray, static: np.ndarray | None) -> None:
+        """The points the likelihood scores; the static scene's floored (the clutter term, eq. 8)."""
+        cfg = self.config
+        self.filter.static = static
+        if static is None:
+            self.lik.set_points(pts)
+        else:
+            a2 = cfg.alpha**2
+            floor = np.where(static, min(cfg.clutter.static_cost, a2), a2).astype(np.float32)
+            self.lik.set_points(pts, floor)
+
+    def _follow_nearest(self, pts, static):
+        """While tracking: the cluster whose centroid is nearest the track's pelvis (horizontal),
+        when it is a candidate nearer than the cloud sent first by ``candidate_switch``."""
+        root = self.h.x[:2]
+        d0 = float(np.hypot(*(pts[:, :2].mean(0) - root))) if len(pts) else np.inf
+        best = min(self._clouds[1:], key=lambda c: float(np.hypot(*(c[2][:2] - root))))
+        if float(np.hypot(*(best[2][:2] - root))) + self.config.candidate_switch < d0:
+            self._adopt(best)
+            return best[0], best[1]
+        return pts, static
+
+    def _best_cloud(self, pts, static):
+        """At an initialisation with candidates: initialise on each cluster and keep the best
+        explained (the shared rule, the cluster sent first kept on a tie). The likelihood's
+        points are left on the winner's; the caller initialises on them (the search is
+        repeated so that the track's state is the winner's alone)."""
+        if len(self._clouds) < 2:
+            return pts, static
+        first = (pts, static, None)
+        clouds = [first] + [c for c in self._clouds if c[0] is not pts]
+        scores = []
+        dims = self.dims
+        # the comparison leaves the random state as it found it: the winner's search is the
+        # one a track on that cluster alone would have made
+        pool = self._normal
+        state = (self.filter.rng.bit_generator.state, pool.rng.bit_generator.state, pool._buf, pool._at)
+        for cp, cs, _ in clouds:
+            if not self.subject_given and not self._heights.ready:
+                self._use_dims(dimensions_from_height(estimate_height(cp)))
+            self._set_points(cp, cs)
+            scores.append(self.initialise(cp))
+            self._initialisations -= 1  # a comparison, not a track; the winner's search counts
+            self.comparison_searches += 1
+        best = 0
+        for i in range(1, len(clouds)):
+            if not keeps(-scores[best], -scores[i], strict=True):
+                continue
+            best = i
+        cp, cs, centroid = clouds[best]
+        if not self.subject_given and not self._heights.ready:
+            self._use_dims(dimensions_from_height(estimate_height(cp)))
+            if best != 0:  # the heights seen so far were another cluster's
+                self._heights = HeightEstimator(self.config.filter.height_frames)
+        elif dims is not None and self.dims is not dims:
+            self._use_dims(dims)
+        self._set_points(cp, cs)
+        self.h = None
+        self.filter.rng.bit_generator.state, pool.rng.bit_generator.state, pool._buf, pool._at = state
+        if best != 0:
+            log.info("initialised on another cluster (explained %.2f against %.2f of the first)",
+                     scores[best], scores[0])  # fmt: skip
+            if centroid is not None:
+                self._adopt(clouds[best])
+        return cp, cs
+
+    def _adopt(self, cluster) -> None:
+        """Tell the fusion (``on_follow``) to send this cluster first from now on."""
+        self.follow_hint = cluster[2]
+        self.candidate_switches += 1
+        if self.on_follow is not None and cluster[2] is not None:
+            self.on_follow(cluster[2])
 
     def _count_filter(self, t_start: float, lik_before: float) -> None:
         """Add the time since ``t_start`` outside likelihood calls to ``timing["filter"]``."""

@@ -36,6 +36,7 @@ class Player:
         self.tracker = tracker
         self.on_frame = on_frame
         self.fusion = Fusion(recording.cameras, fusion or FusionConfig())
+        tracker.on_follow = self.fusion.follow
         names = [c.name for c in recording.cameras]
         self._groups = iter_groups(prefetch(recording.frames()), names, grouping)
         self.total = max(len(recording) // max(len(names), 1), 1)
