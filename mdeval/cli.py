@@ -108,6 +108,8 @@ def build_parser() -> argparse.ArgumentParser:
                 help="length cap of the circles (default 20 s: a full turn)",
             )
             q.add_argument("--particles", type=_positive(int), help="particles (default: mdcad's, 2000)")
+            q.add_argument("--track-config", metavar="FILE",
+                           help="an mdcad config file for every mdcad track (--config), e.g. a mechanism off")
             q.add_argument(
                 "--track-timeout",
                 type=_positive(float),
@@ -243,6 +245,8 @@ def _run(args, argv, split, part, todo) -> int:
     from mdeval.runner import mdcad_commit, run_cases, summarise, write_summary
 
     out = Path(args.out)
+    if args.track_config and not Path(args.track_config).is_file():
+        raise EvalError(f"--track-config {args.track_config}: no such file", EXIT_USAGE)
     configs = [(c, s) for c in sorted(set(args.cameras), reverse=True) for s in dict.fromkeys(args.subject)]
     walkers = part.walk_clips()
     t0 = time.monotonic()
@@ -253,6 +257,7 @@ def _run(args, argv, split, part, todo) -> int:
         "seconds": args.seconds,
         "circle_seconds": args.circle_seconds or 20.0,
         "mdcad_commit": mdcad_commit(),
+        "track_config": args.track_config,
         "looked_at": list(split.looked_at),
     }
 
@@ -274,6 +279,7 @@ def _run(args, argv, split, part, todo) -> int:
         log=lambda s: print(s, flush=True),
         circle_seconds=args.circle_seconds or 20.0,
         on_result=partial,
+        track_config=args.track_config,
     )
     meta.update(wall_s=round(time.monotonic() - t0, 1), complete=True)
     s = summarise(results, meta)

@@ -80,7 +80,7 @@ def _mdcad(*args) -> list[str]:
 
 
 def track_case(case: Case, rec: Path, out: Path, cameras: int, subject: str, particles, timeout,
-               seconds: float) -> dict:
+               seconds: float, track_config=None) -> dict:
     run = out / "runs" / f"{case.name}_{seconds:g}s__{config_name(cameras, subject)}{_pname(particles)}"
     run.mkdir(parents=True, exist_ok=True)
     result = {
@@ -104,6 +104,8 @@ def track_case(case: Case, rec: Path, out: Path, cameras: int, subject: str, par
         cmd += ["--no-subject"]
     if particles:
         cmd += ["--particles", str(particles)]
+    if track_config:
+        cmd += ["--config", str(track_config)]
     t0 = time.monotonic()
     try:
         r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
@@ -153,10 +155,12 @@ def run_cases(
     log=print,
     circle_seconds: float | None = None,
     on_result=None,
+    track_config=None,
 ) -> list[dict]:
     """Every case in every configuration, configuration by configuration (the first one
     complete before the next starts), ``jobs`` cases at a time; ``on_result(results)`` after
-    each finished run (the summary is rewritten as the runs come in)."""
+    each finished run (the summary is rewritten as the runs come in). ``track_config``: an mdcad
+    config file every ``mdcad track`` runs with (``--config``; e.g. a mechanism switched off)."""
     out.mkdir(parents=True, exist_ok=True)
     results: list[dict] = []
     circle_seconds = circle_seconds or seconds
@@ -166,7 +170,7 @@ def run_cases(
         t0 = time.monotonic()
         rec = ensure_world(case, out, secs, passers_of(case), mocap_dir)
         t_render = time.monotonic() - t0
-        r = track_case(case, rec, out, cams, subj, particles, timeout, secs)
+        r = track_case(case, rec, out, cams, subj, particles, timeout, secs, track_config)
         r["render_s"] = round(t_render, 1)
         m = "failed: " + r["error"] if "error" in r else f"mean {r['mean']} m, <0.10 {r['lt_0.10']} %"
         log(f"{case.name} {config_name(cams, subj)}: {m}")

@@ -222,9 +222,8 @@ class Tracker:
         self._last_t = cloud.t
         before = None
         if self.h is None:
-            pts, static = self._best_cloud(pts, static)
+            pts, static, _ = self._best_cloud(pts, static)
             frame = TrackFrame(pts, self.frames, cloud.t)
-            self.initialise(pts)
             self.low = 0
         else:
             frame = TrackFrame(pts, self.frames, cloud.t)
@@ -276,14 +275,10 @@ class Tracker:
         if self.low >= cfg.lost_frames:
             log.info("frame %d: track lost (explained %.2f); re-initialising", frame.index, explained)
             saved = (self.h, self.race.current)
-            pts, static = frame.points, self.filter.static
-            if len(self._clouds) > 1:  # a better-explained cluster is a new track; the old one is lost
-                pts, static = self._best_cloud(pts, static)
-                if pts is not frame.points:
-                    frame = TrackFrame(pts, frame.index, frame.t)
-                    saved = (None, None)
-                    explained = 0.0
-            score = self.initialise(pts)
+            pts, static, score = self._best_cloud(frame.points, self.filter.static)
+            if pts is not frame.points:  # another cluster, better explained: a new track
+                frame = TrackFrame(pts, frame.index, frame.t)
+                saved, explained = (None, None), 0.0
             # the shared rule on the explained fractions (higher is better: their negatives)
             if keeps(-explained, -score):
                 self.low = 0 if score >= cfg.lost_score else self.low
@@ -331,48 +326,50 @@ class Tracker:
         return pts, static
 
     def _best_cloud(self, pts, static):
-        """At an initialisation with candidates: initialise on each cluster and keep the best
-        explained (the shared rule, the cluster sent first kept on a tie). The likelihood's
-        points are left on the winner's; the caller initialises on them (the search is
-        repeated so that the track's state is the winner's alone)."""
-        if len(self._clouds) < 2:
-            return pts, static
-        first = (pts, static, None)
-        clouds = [first] + [c for c in self._clouds if c[0] is not pts]
-        scores = []
-        dims = self.dims
-        # the comparison leaves the random state as it found it: the winner's search is the
-        # one a track on that cluster alone would have made
+        """Initialise on the cloud sent first; when that explains less than ``lost_score`` and the
+        fusion sent candidates, initialise on each and keep the best explained (the shared rule,
+        the first kept on a tie). Returns ``(points, static, explained)`` of the cluster kept,
+        with the track's state that of its search alone (a comparison restores the random
+        state and repeats the winner's search); the likelihood's points are the winner's."""
+        inits = self._initialisations
         pool = self._normal
         state = (self.filter.rng.bit_generator.state, pool.rng.bit_generator.state, pool._buf, pool._at)
-        for cp, cs, _ in clouds:
+        dims = self.dims
+        first = (pts, static, None)
+        score = self.initialise(pts)
+        if score >= self.config.lost_score or len(self._clouds) < 2:
+            return pts, static, score
+        clouds = [first] + [c for c in self._clouds if c[0] is not pts]
+        scores = [score]
+
+        def use(cloud):
             if not self.subject_given and not self._heights.ready:
-                self._use_dims(dimensions_from_height(estimate_height(cp)))
-            self._set_points(cp, cs)
-            scores.append(self.initialise(cp))
-            self._initialisations -= 1  # a comparison, not a track; the winner's search counts
+                self._use_dims(dimensions_from_height(estimate_height(cloud[0])))
+            elif dims is not None and self.dims is not dims:
+                self._use_dims(dims)
+            self._set_points(cloud[0], cloud[1])
+
+        for c in clouds[1:]:
+            use(c)
+            scores.append(self.initialise(c[0]))
             self.comparison_searches += 1
         best = 0
         for i in range(1, len(clouds)):
-            if not keeps(-scores[best], -scores[i], strict=True):
-                continue
-            best = i
-        cp, cs, centroid = clouds[best]
-        if not self.subject_given and not self._heights.ready:
-            self._use_dims(dimensions_from_height(estimate_height(cp)))
-            if best != 0:  # the heights seen so far were another cluster's
-                self._heights = HeightEstimator(self.config.filter.height_frames)
-        elif dims is not None and self.dims is not dims:
-            self._use_dims(dims)
-        self._set_points(cp, cs)
-        self.h = None
-        self.filter.rng.bit_generator.state, pool.rng.bit_generator.state, pool._buf, pool._at = state
+            if keeps(-scores[best], -scores[i], strict=True):
+                best = i
+        if best != len(clouds) - 1:  # the state is the last search's: repeat the winner's
+            self.filter.rng.bit_generator.state, pool.rng.bit_generator.state, pool._buf, pool._at = state
+            use(clouds[best])
+            self.initialise(clouds[best][0])
+            self.comparison_searches += 1
+        self._initialisations = inits + 1
         if best != 0:
             log.info("initialised on another cluster (explained %.2f against %.2f of the first)",
                      scores[best], scores[0])  # fmt: skip
-            if centroid is not None:
-                self._adopt(clouds[best])
-        return cp, cs
+            if not self.subject_given and not self._heights.ready:  # the heights seen were another's
+                self._heights = HeightEstimator(self.config.filter.height_frames)
+            self._adopt(clouds[best])
+        return clouds[best][0], clouds[best][1], scores[best]
 
     def _adopt(self, cluster) -> None:
         """Tell the fusion (``on_follow``) to send this cluster first from now on."""

@@ -40,7 +40,7 @@ def test_initialises_on_the_best_explained_cluster_and_tells_the_fusion():
     assert not pose.lost and pose.score > 0.6
     assert np.median(marker_error(pose, x)) < 0.1  # the person, not the shelf
     assert len(followed) == 1 and np.hypot(*(followed[0][:2] - x[:2])) < 0.3
-    assert tr.candidate_switches == 1 and tr.comparison_searches == 2
+    assert tr.candidate_switches == 1 and tr.comparison_searches == 1 and tr.initialisations == 1
 
 
 def test_switched_off_the_cloud_sent_first_is_tracked():
@@ -53,14 +53,30 @@ def test_switched_off_the_cloud_sent_first_is_tracked():
     assert np.median(marker_error(pose, x)) > 0.5  # the body was fitted into the shelf
 
 
-def test_a_person_sent_first_stays_and_the_random_state_is_that_of_the_person_alone():
+def test_a_person_sent_first_is_not_compared_and_the_track_is_that_of_the_person_alone():
     x = pose_a()
     a = Tracker(cfg(), CAMS, subject=DIMS)
     b = Tracker(cfg(), CAMS, subject=DIMS)
     pa = a.step(_scene(x, person_first=True))
     pb = b.step(_scene(x, person_first=True, candidates=False))
-    assert a.candidate_switches == 0 and a.comparison_searches == 2
-    np.testing.assert_array_equal(pa.dof, pb.dof)  # the comparison changed nothing of the track
+    assert a.candidate_switches == 0 and a.comparison_searches == 0  # explained: nothing to compare
+    np.testing.assert_array_equal(pa.dof, pb.dof)
+
+
+def test_a_lost_comparison_leaves_the_track_of_the_first_cluster_alone():
+    """A first cluster explained too little, a candidate explained less: the first is kept, and
+    its track is the one its search alone gives (the random state restored, the search repeated)."""
+    x = pose_a()
+    person = cloud(x).points
+    half = person[person[:, 2] > 1.0]  # an upper body: explained less than lost_score
+    junk = _shelf(n=1500)
+    a = Tracker(cfg(lost_score=0.99), CAMS, subject=DIMS)
+    b = Tracker(cfg(lost_score=0.99, candidates=False), CAMS, subject=DIMS)
+    extra = {"candidates": [{"centroid": junk.mean(0), "points": junk, "static": None}]}
+    pa = a.step(PointCloud(half, np.zeros(len(half), np.uint8), t=0.0, extra=extra))
+    pb = b.step(PointCloud(half, np.zeros(len(half), np.uint8), t=0.0))
+    assert a.candidate_switches == 0 and a.comparison_searches == 2  # the shelf's search, the repeat
+    np.testing.assert_array_equal(pa.dof, pb.dof)
 
 
 def test_while_tracking_the_cluster_nearest_the_track_is_followed():
