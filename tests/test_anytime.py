@@ -9,7 +9,7 @@ import time
 
 import numpy as np
 import pytest
-from test_daemon_e2e import SyntheticSource, fake_parts, started
+from daemon_helpers import SyntheticSource, fake_parts, started
 
 from mdcad.config import PipelineConfig, default_config
 from mdcad.fusion.grouping import FrameGrouper
@@ -153,7 +153,7 @@ def test_the_work_shrinks_to_hold_camera_rate_and_status_says_why():
         st = d.status()
     finally:
         d.stop()
-    from test_protocol import VALIDATOR
+    from protocol_check import VALIDATOR
 
     VALIDATOR.validate(st)
     work = st["work"]
@@ -377,7 +377,7 @@ def _published(parts, count):
 
 
 def test_lost_poses_carry_no_positions_and_a_track_is_confirmed_first():
-    from test_protocol import VALIDATOR
+    from protocol_check import VALIDATOR
 
     parts = fake_parts()
     parts.tracker = WorkTracker(lost_at={10})

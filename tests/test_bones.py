@@ -7,25 +7,16 @@ from pathlib import Path
 import jsonschema
 import numpy as np
 import pytest
+from poses import random_poses
 
 from mdcad.model import humanoid as H
-from mdcad.model.kinematics import DOF, JOINTS, LOWER, UPPER, clamp_to_limits, forward_kinematics
+from mdcad.model.kinematics import DOF, JOINTS, forward_kinematics
 from mdcad.model.subject import BodyDimensions
 from mdcad.server import protocol as P
 from mdcad.tracker.pose import PoseEstimate
 
 SCHEMA = json.loads((Path(__file__).resolve().parents[1] / "schema" / "protocol-v1.json").read_text())
 VALIDATOR = jsonschema.Draft202012Validator(SCHEMA)
-
-
-def _random_poses(n, seed=0):
-    rng = np.random.default_rng(seed)
-    lo = np.where(np.isfinite(LOWER), LOWER, -np.pi)
-    hi = np.where(np.isfinite(UPPER), UPPER, np.pi)
-    x = rng.uniform(lo, hi, (n, DOF))
-    x[:, 0:2] = rng.uniform(-2.5, 2.5, (n, 2))
-    x[:, 2] = rng.uniform(0.6, 1.1, n)
-    return clamp_to_limits(x)
 
 
 def _wire(x, dims, seq=1):
@@ -48,7 +39,7 @@ def _reconstruct(msg):
 def test_rotations_reproduce_the_pose_joints_within_1_mm(height):
     dims = BodyDimensions.standard(height)
     worst, sizes = 0.0, []
-    for n, x in enumerate(_random_poses(300, seed=int(height * 100))):
+    for n, x in enumerate(random_poses(300, seed=int(height * 100))):
         msg, data = _wire(x, dims, n)
         sizes.append(len(data))
         rebuilt = _reconstruct(msg)
@@ -60,7 +51,7 @@ def test_rotations_reproduce_the_pose_joints_within_1_mm(height):
 
 
 def test_bones_are_unit_quaternions_in_unity_order():
-    x = _random_poses(50, seed=4)
+    x = random_poses(50, seed=4)
     q = H.bone_rotations(x)
     assert q.shape == (50, len(H.BONES), 4)
     np.testing.assert_allclose(np.linalg.norm(q, axis=-1), 1.0, atol=1e-12)
@@ -89,7 +80,7 @@ def test_t_pose_is_the_identity_and_a_known_turn_is_its_quaternion():
 
 
 def test_local_rotations_compose_into_world_rotations():
-    x = _random_poses(20, seed=9)
+    x = random_poses(20, seed=9)
     L, W = H.bone_rotations(x), H.bone_rotations(x, "world")
     for i, b in enumerate(H.BONES):
         parent = H.BONE_PARENT[b]
@@ -114,7 +105,7 @@ def test_quaternion_matrix_round_trip_near_half_turns():
 
 def test_head_joint_rides_on_the_torso_axis():
     dims = BodyDimensions.standard(1.75)
-    x = _random_poses(1, seed=2)[0]
+    x = random_poses(1, seed=2)[0]
     msg, _ = _wire(x, dims)
     pelvis, neck, head = (np.array(msg["joints"][k]) for k in ("pelvis", "neck", "head"))
     assert np.linalg.norm(head - neck) == pytest.approx(0.105, abs=2e-4)  # 0.06 of 1.75 m
@@ -131,7 +122,7 @@ def test_lost_pose_has_no_bones():
 def test_a_lost_pose_with_positions_sends_no_bones():
     """A pose the tracker marks lost (confirming, re-initialising) may still hold numbers: none of
     them, bones included, goes on the wire."""
-    x = _random_poses(1, seed=8)[0]
+    x = random_poses(1, seed=8)[0]
     j = forward_kinematics(x, BodyDimensions()).joints[0]
     msg = json.loads(P.encode_pose(PoseEstimate(5, 1.0, True, x, j).to_message()))
     VALIDATOR.validate(msg)
@@ -143,14 +134,14 @@ def test_a_lost_pose_with_positions_sends_no_bones():
 def test_the_published_quaternions_are_the_matrix_model_s():
     """bone_quaternions (plain floats, what POSE and VMC send) against bone_rotations (the rotation
     matrices of forward_kinematics)."""
-    x = _random_poses(500, seed=12)
+    x = random_poses(500, seed=12)
     ref = H.bone_rotations(x)
     fast = np.array([H.bone_quaternions(p) for p in x])
     np.testing.assert_allclose(fast, ref, atol=1e-12)
 
 
 def test_world_quaternions_are_the_matrix_model_s():
-    x = _random_poses(300, seed=21)
+    x = random_poses(300, seed=21)
     ref = H.bone_rotations(x, frame="world")
     fast = np.array([H.world_bone_quaternions(p) for p in x])
     np.testing.assert_allclose(fast, ref, atol=1e-12)
@@ -178,7 +169,7 @@ def test_bones_message_world_rotations_reproduce_the_joints(height):
 
     dims = BodyDimensions.standard(height)
     worst = 0.0
-    for n, x in enumerate(_random_poses(150, seed=int(height * 10))):
+    for n, x in enumerate(random_poses(150, seed=int(height * 10))):
         msg, _ = _wire(x, dims, n)
         data = P.encode(bones_message(msg))
         bones = json.loads(data)
@@ -213,7 +204,7 @@ def test_watch_bones_world_gets_a_bones_datagram_after_each_pose():
             cookie = next(json.loads(r)["cookie"] for r in replies if json.loads(r)["class"] == "CHALLENGE")
             assert server.handle(P.watch_request(cookie=cookie, bones=frame), addr) == []
             clients[frame] = c
-        x = _random_poses(1, seed=3)[0]
+        x = random_poses(1, seed=3)[0]
         dims = BodyDimensions.standard()
         pose = PoseEstimate(7, 0.5, False, x, forward_kinematics(x, dims).joints[0], 0.8, 1200)
         assert server.publish(pose) == 2

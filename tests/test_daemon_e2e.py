@@ -4,81 +4,24 @@ subprocess on the real simulated rig, fusion and tracker (issue 5, item 9)."""
 from __future__ import annotations
 
 import json
-import os
 import signal
 import socket
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
+from daemon_helpers import DoubleTracker, SyntheticSource, fake_parts, started, subprocess_env, wait_ready
 
 from mdcad.config import PipelineConfig, default_config
-from mdcad.fusion.cloud import PointCloud
-from mdcad.fusion.grouping import FrameGrouper
 from mdcad.geometry import Camera
-from mdcad.sensors.base import Frame, Source
 from mdcad.server import protocol as P
 from mdcad.server.client import PoseClient, free_udp_port
-from mdcad.server.daemon import Daemon, PipelineParts
-from mdcad.tracker.pose import PoseEstimate
-
-ROOT = Path(__file__).resolve().parents[1]
+from mdcad.server.daemon import Daemon
 
 
 # ------------------------------------------------------------------------------ test doubles
-class SyntheticSource(Source):
-    """TEST DOUBLE: a camera that yields blank 48x64 frames at ``rate`` Hz; ``fail_at`` frame
-    numbers raise SourceError instead (to exercise reconnection)."""
-
-    kind = "test-synthetic"
-
-    def __init__(self, name, camera=None, rate=30.0, fail_at=(), **options):
-        super().__init__(name, camera, **options)
-        self.rate = rate
-        self.fail_at = set(fail_at)
-        self.n = 0
-        self.opens = 0
-
-    def open(self):
-        self.opens += 1
-        self._next = time.monotonic()
-        self._online = True
-
-    def read(self, timeout=1.0):
-        from mdcad.errors import SourceError
-
-        wait = self._next - time.monotonic()
-        if wait > timeout:
-            time.sleep(timeout)
-            return None
-        time.sleep(max(wait, 0))
-        self._next += 1.0 / self.rate
-        self.n += 1
-        if self.n in self.fail_at:
-            raise SourceError(self.name, "injected fault")
-        now = time.monotonic()
-        return Frame(self.name, self.n, now, now, float(self.n), np.zeros((48, 64), np.float32))
-
-    def close(self):
-        self._online = False
-
-
-class DoubleTracker:
-    """TEST DOUBLE: returns a fixed pose per cloud, after ``delay`` seconds."""
-
-    def __init__(self, delay=0.0):
-        self.delay = delay
-        self.steps = 0
-
-    def step(self, cloud):
-        time.sleep(self.delay)
-        self.steps += 1
-        return PoseEstimate(cloud.seq, cloud.t, False, np.zeros(22), np.ones((14, 3)), 1.0, len(cloud))
-
-
 class DeferringTracker(DoubleTracker):
     """TEST DOUBLE: ``estimate`` takes ``delay`` s, ``finish`` (after the pose is queued)
     ``finish_delay`` s more; records when each finish ended."""
@@ -102,31 +45,6 @@ class DeferringTracker(DoubleTracker):
         self._last = None
 
 
-def fake_fuse(group):
-    """TEST DOUBLE of the fusion: an empty cloud carrying the group's times."""
-    return PointCloud(
-        np.zeros((0, 3), np.float32), np.zeros(0, np.uint8), group.t, group.seq, group.cameras, group.missing
-    )
-
-
-def fake_parts(n_cams=2, track_delay=0.0, fail_at=()) -> PipelineParts:
-    cams = [Camera(f"c{i}", 64, 48, 50.0, 50.0, 32.0, 24.0) for i in range(n_cams)]
-    sources = [SyntheticSource(c.name, c, fail_at=fail_at if i == 0 else ()) for i, c in enumerate(cams)]
-    return PipelineParts(
-        sources,
-        {c.name: c for c in cams},
-        FrameGrouper([c.name for c in cams]),
-        fake_fuse,
-        DoubleTracker(track_delay),
-    )
-
-
-def started(cfg=None, **kw) -> Daemon:
-    d = Daemon(cfg or default_config(), host="127.0.0.1", port=0, **kw)
-    d.start()
-    return d
-
-
 # ------------------------------------------------------------------------------ in-process
 def test_stream_status_and_clean_stop():
     d = started(parts=fake_parts())
@@ -136,7 +54,7 @@ def test_stream_status_and_clean_stop():
             c.subscribe()
             poses = list(c.poses(count=20, idle_timeout=3))
             st = c.status()
-        from test_protocol import VALIDATOR
+        from protocol_check import VALIDATOR
 
         VALIDATOR.validate(st)
         for p in poses:
@@ -270,40 +188,19 @@ def test_reload_keeps_old_config_on_error(tmp_path):
 
 
 # ------------------------------------------------------------------------------ subprocess
-def _env():
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
-    return env
-
-
 def test_bad_config_exits_78(tmp_path):
     f = tmp_path / "bad.yaml"
     f.write_text("server:\n  port: seventy\n")
     for cmd in (["run", "--config", str(f)], ["config", "check", str(f)]):
         r = subprocess.run(
-            [sys.executable, "-m", "mdcad", *cmd], capture_output=True, text=True, env=_env(), timeout=60
+            [sys.executable, "-m", "mdcad", *cmd],
+            capture_output=True,
+            text=True,
+            env=subprocess_env(),
+            timeout=60,
         )
         assert r.returncode == 78, r.stderr
         assert str(f) in r.stderr and "server.port" in r.stderr and "Traceback" not in r.stderr
-
-
-def _wait_ready(port: int, proc, timeout: float = 60.0) -> None:
-    """Until the daemon answers a padded WATCH (it binds before the pipeline warms up)."""
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.settimeout(0.3)
-    end = time.monotonic() + timeout
-    try:
-        while time.monotonic() < end:
-            assert proc.poll() is None, proc.stderr.read().decode(errors="replace")[-2000:]
-            s.sendto(P.watch_request(), ("127.0.0.1", port))
-            try:
-                s.recvfrom(2048)
-                return
-            except (TimeoutError, ConnectionRefusedError):
-                continue
-        raise AssertionError("daemon did not answer")
-    finally:
-        s.close()
 
 
 E2E_MOTION, E2E_SEED = "procedural-walk", 0
@@ -314,7 +211,7 @@ def test_end_to_end_simulated_rig(tmp_path):
     """Issue 5 item 9: the real simulator, fusion and tracker behind `mdcad run`, a plain UDP client
     with the documented handshake, >= 30 consecutive POSE objects within 0.15 m of ground truth,
     every datagram schema-valid and <= 1400 bytes, SIGTERM -> exit 0 within 2 s."""
-    from test_protocol import validate
+    from protocol_check import validate
 
     from mdcad.model.kinematics import MARKERS
     from mdcad.sim.rig import SimulatedRig
@@ -328,7 +225,7 @@ def test_end_to_end_simulated_rig(tmp_path):
     port = free_udp_port()
     proc = subprocess.Popen(
         [sys.executable, "-m", "mdcad", "run", "--config", str(cfg), "--port", str(port)],
-        env=_env(),
+        env=subprocess_env(),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
     )
@@ -337,7 +234,7 @@ def test_end_to_end_simulated_rig(tmp_path):
     sock.settimeout(1.0)
     addr = ("127.0.0.1", port)
     try:
-        _wait_ready(port, proc, timeout=180.0)
+        wait_ready(port, proc, timeout=180.0)
         req = P.watch_request()
         sock.sendto(req, addr)
         replies = [sock.recvfrom(2048)[0] for _ in range(2)]
@@ -397,17 +294,17 @@ def test_sighup_and_sigterm_on_the_simulated_rig(tmp_path):
     port = free_udp_port()
     proc = subprocess.Popen(
         [sys.executable, "-m", "mdcad", "run", "--config", str(cfg), "--port", str(port)],
-        env=_env(),
+        env=subprocess_env(),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
     )
     try:
-        _wait_ready(port, proc)
+        wait_ready(port, proc)
         cfg.write_text("server:\n  lease_s: [broken\n")
         proc.send_signal(signal.SIGHUP)
         time.sleep(1.0)
         assert proc.poll() is None
-        _wait_ready(port, proc, timeout=5)
+        wait_ready(port, proc, timeout=5)
         t0 = time.monotonic()
         proc.send_signal(signal.SIGTERM)
         rc = proc.wait(timeout=10)

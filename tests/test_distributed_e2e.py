@@ -98,7 +98,7 @@ def test_two_node_processes_and_a_fusion_process(tmp_path):
         assert all(zs[p["seq"]] == p for p in common)  # the same POSE object on both
         # (whether the track has locked on yet depends on the machine's load, not on the transport)
         st = _status(uport)
-        from test_protocol import VALIDATOR
+        from protocol_check import VALIDATOR
 
         VALIDATOR.validate(st)
         assert st["transport"]["nodes"]["node-k1"]["state"] == "online"

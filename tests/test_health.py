@@ -68,7 +68,7 @@ def test_openni2_found_on_this_machine():
 
 
 def test_daemon_status_is_reported():
-    from test_daemon_e2e import fake_parts
+    from daemon_helpers import fake_parts
 
     from mdcad.config import default_config
     from mdcad.server.daemon import Daemon
@@ -100,8 +100,8 @@ def test_command_exit_status_and_json(tmp_path, capsys, monkeypatch):
 
 @pytest.mark.parametrize("backend", ["numpy", pytest.param("opencl", marks=pytest.mark.opencl)])
 def test_status_and_health_report_the_likelihood_backend(backend, monkeypatch):
-    from test_daemon_e2e import fake_parts
-    from test_protocol import VALIDATOR
+    from daemon_helpers import fake_parts
+    from protocol_check import VALIDATOR
 
     from mdcad.config import default_config
     from mdcad.model.shape import ShapeModel

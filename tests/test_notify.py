@@ -76,7 +76,7 @@ def test_watchdog_interval():
 
 def test_daemon_notifies_ready_watchdog_status_stopping(notify_socket, monkeypatch):
     """The daemon's main loop against the fake socket, with in-test pipeline parts (test doubles)."""
-    from test_daemon_e2e import fake_parts
+    from daemon_helpers import fake_parts
 
     from mdcad.config import default_config
     from mdcad.server.daemon import Daemon
@@ -99,7 +99,7 @@ def test_daemon_notifies_ready_watchdog_status_stopping(notify_socket, monkeypat
 
 
 def test_watchdog_withheld_when_a_stage_is_stuck(notify_socket, monkeypatch):
-    from test_daemon_e2e import fake_parts
+    from daemon_helpers import fake_parts
 
     from mdcad.config import PipelineConfig, default_config
     from mdcad.server.daemon import Daemon

@@ -3,29 +3,16 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import jsonschema
 import numpy as np
 import pytest
+from protocol_check import SCHEMA, VALIDATOR, validate
 
 from mdcad.errors import ProtocolError
 from mdcad.model.kinematics import JOINTS, MARKERS
 from mdcad.server import protocol as P
 from mdcad.tracker.pose import PoseEstimate
-
-SCHEMA = json.loads((Path(__file__).resolve().parents[1] / "schema" / "protocol-v1.json").read_text())
-VALIDATOR = jsonschema.Draft202012Validator(SCHEMA)
-
-
-def validate(data: bytes) -> dict:
-    """Check one datagram against every wire rule: size, no NUL, JSON object, schema, no nulls."""
-    assert len(data) <= P.MAX_DATAGRAM
-    assert not data.endswith(b"\x00")
-    msg = json.loads(data)
-    VALIDATOR.validate(msg)
-    assert "null" not in data.decode()
-    return msg
 
 
 def test_schema_is_valid_draft_2020_12():

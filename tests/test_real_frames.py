@@ -102,8 +102,8 @@ def test_mdcad_run_serves_the_upper_body_with_its_legs_unseen(shared_data, tmp_p
     import subprocess
     import time
 
-    from test_daemon_e2e import _env, _wait_ready
-    from test_protocol import VALIDATOR
+    from daemon_helpers import subprocess_env, wait_ready
+    from protocol_check import VALIDATOR
 
     from mdcad.server.client import PoseClient, free_udp_port
 
@@ -118,11 +118,11 @@ def test_mdcad_run_serves_the_upper_body_with_its_legs_unseen(shared_data, tmp_p
                    # the work the test asks for, whatever the load
                    "pipeline: {anytime: false}\n")  # fmt: skip
     port = free_udp_port()
-    proc = subprocess.Popen([sys.executable, "-m", "mdcad", "run", "--config", str(cfg), "--port", str(port)],
-                            env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)  # fmt: skip
+    argv = [sys.executable, "-m", "mdcad", "run", "--config", str(cfg), "--port", str(port)]
+    proc = subprocess.Popen(argv, env=subprocess_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     good = []
     try:
-        _wait_ready(port, proc, timeout=180.0)
+        wait_ready(port, proc, timeout=180.0)
         with PoseClient(port=port, timeout=5.0) as client:
             client.subscribe()
             end = time.monotonic() + 300

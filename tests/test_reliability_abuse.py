@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 import pytest
-from test_protocol import validate
+from protocol_check import validate
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tools"))

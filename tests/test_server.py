@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from test_protocol import validate
+from protocol_check import validate
 
 from mdcad.config import RateLimitConfig, ServerConfig
 from mdcad.errors import MdcadError

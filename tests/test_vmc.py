@@ -6,8 +6,8 @@ import socket
 
 import numpy as np
 import pytest
+from poses import random_poses
 from pythonosc.osc_bundle import OscBundle
-from test_bones import _random_poses
 
 from mdcad.config import parse_config
 from mdcad.model import humanoid as H
@@ -44,7 +44,7 @@ def _unity_mul(a, b):
 
 
 def test_bundle_messages_names_and_unit_quaternions():
-    x = _random_poses(1, seed=11)[0]
+    x = random_poses(1, seed=11)[0]
     msgs = decode(V.vmc_bundle(_pose(x)))
     assert [a for a, _ in msgs[:3]] == ["/VMC/Ext/OK", "/VMC/Ext/T", "/VMC/Ext/Root/Pos"]
     assert msgs[0][1] == [1, 3, 0, 1] and msgs[1][1] == [pytest.approx(2.5)]
@@ -61,7 +61,7 @@ def test_unity_frame_reproduces_the_pose_mirrored_into_unity(seed):
     parent's frame, rotation = parent.rotation * localRotation): every bone lands on the pose's joint
     mapped to Unity's (-y, z, x), within 1 mm."""
     dims = BodyDimensions.standard(1.6 + 0.1 * seed)
-    for x in _random_poses(20, seed=seed):
+    for x in random_poses(20, seed=seed):
         pose = _pose(x, dims)
         msgs = decode(V.vmc_bundle(pose))
         root = np.array(msgs[2][1][1:4])
@@ -133,7 +133,7 @@ def test_outputs_smooth_only_the_output_configured():
     out = Outputs(cfg, sent.append)
     try:
         rng = np.random.default_rng(0)
-        base = _random_poses(1, seed=5)[0]
+        base = random_poses(1, seed=5)[0]
         vmc_hips, poses = [], []
         for n in range(60):
             x = base.copy()
