@@ -45,7 +45,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=50)
     args = ap.parse_args(argv)
-    sys.path.insert(0, str(ROOT / "tests"))
+    sys.path.insert(0, str(ROOT / "tests" / "tracker"))
     from test_bodyfit import surface_cloud  # the synthetic surface of the body-fit tests
 
     dims = BodyDimensions.standard(1.75)

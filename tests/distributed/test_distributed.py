@@ -204,7 +204,7 @@ def test_transport_section_is_validated(tmp_path):
             C.load_config(f)
         assert e.value.key == key
     rig = tmp_path / "rig.yaml"
-    rig.write_text((C.Path(__file__).parents[1] / "config/examples/distributed/rig.yaml").read_text())
+    rig.write_text((C.Path(__file__).parents[2] / "config/examples/distributed/rig.yaml").read_text())
     f = tmp_path / "c.yaml"
     f.write_text(f"rig: {rig}\ncameras: [{{name: k0, source: zenoh}}]\n")
     with pytest.raises(ConfigError, match="needs transport.listen or transport.connect"):
@@ -217,7 +217,7 @@ def test_example_configs_match_the_built_in_simulated_rig():
     from mdcad.model.subject import BodyDimensions
     from mdcad.sim.rig import SimulatedRig
 
-    root = C.Path(__file__).parents[1] / "config/examples/distributed"
+    root = C.Path(__file__).parents[2] / "config/examples/distributed"
     fusion = C.load_config(root / "fusion.yaml")
     assert [c.source for c in fusion.cameras] == ["zenoh", "zenoh"] and fusion.transport.loopback_only
     sim = SimulatedRig(cameras=2, seed=0)
@@ -261,7 +261,7 @@ def test_node_and_fusion_commands_refuse_an_exposed_transport_with_exit_78(tmp_p
     assert main(["node", "--config", str(f)]) == 78
     err = capsys.readouterr().err
     assert "transport" in err and "insecure: true" in err and "Traceback" not in err
-    rig = C.Path(__file__).parents[1] / "config/examples/distributed/rig.yaml"
+    rig = C.Path(__file__).parents[2] / "config/examples/distributed/rig.yaml"
     g = tmp_path / "f.yaml"
     g.write_text(f"rig: {rig}\ncameras: [{{name: k0, source: zenoh}}]\n"
                  "transport: {listen: [tcp/0.0.0.0:7447]}\n")
@@ -307,7 +307,7 @@ def test_local_and_remote_cameras_mixed_fuse_as_all_local(rescue):
 def test_config_check_validates_node_files(capsys):
     from mdcad.cli import main
 
-    root = C.Path(__file__).parents[1] / "config/examples/distributed"
+    root = C.Path(__file__).parents[2] / "config/examples/distributed"
     assert main(["config", "check", str(root / "node-k0.yaml")]) == 0
     assert "sensor node node-k0, cloud of k0, tcp/127.0.0.1:7447" in capsys.readouterr().out
     assert main(["config", "check", str(root / "fusion.yaml")]) == 0

@@ -21,7 +21,7 @@ from mdcad.distributed.session import free_tcp_port, open_session  # noqa: E402
 from mdcad.errors import MdcadError  # noqa: E402
 from mdcad.server.client import PoseClient, free_udp_port, query_status  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 EXAMPLES = ROOT / "config" / "examples" / "distributed"
 
 

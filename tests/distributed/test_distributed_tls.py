@@ -20,7 +20,7 @@ from mdcad.distributed.session import alive_key, clock_key, cloud_key, free_tcp_
 from mdcad.errors import MdcadError  # noqa: E402
 from mdcad.geometry import Camera  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.skipif(shutil.which("openssl") is None, reason="openssl is not installed")
 
 

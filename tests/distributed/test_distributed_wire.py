@@ -122,7 +122,7 @@ def test_the_fuzzer_makes_only_malformed_messages_and_all_are_refused():
     import sys
     from pathlib import Path
 
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "tools"))
     import fuzz_nodes
 
     r = fuzz_nodes.fuzz_decoder(2000, seed=7, seconds=300)

@@ -126,7 +126,7 @@ def _partial_views():
     import importlib.util
     from pathlib import Path
 
-    path = Path(__file__).resolve().parents[1] / "tools" / "partial_views.py"
+    path = Path(__file__).resolve().parents[2] / "tools" / "partial_views.py"
     spec = importlib.util.spec_from_file_location("partial_views", path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)

@@ -15,7 +15,7 @@ from mdcad.model.subject import BodyDimensions
 from mdcad.server import protocol as P
 from mdcad.tracker.pose import PoseEstimate
 
-SCHEMA = json.loads((Path(__file__).resolve().parents[1] / "schema" / "protocol-v1.json").read_text())
+SCHEMA = json.loads((Path(__file__).resolve().parents[2] / "schema" / "protocol-v1.json").read_text())
 VALIDATOR = jsonschema.Draft202012Validator(SCHEMA)
 
 

@@ -20,7 +20,7 @@ from mdcad.errors import SourceError
 from mdcad.sensors import base
 from mdcad.sensors.openni2 import LIB_NAME, OpenNI2Error, find_library_dir, hermetic_driver_dir
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.openni
 
 

@@ -12,7 +12,7 @@ import usb.core
 from mdcad.sensors import usb as mdusb
 from mdcad.sensors.devices import KNOWN_DEVICES, UDEV_RULE, depth_cameras, lookup
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 # the IDs of ../shared/notes/openni2.md
 NOTES_IDS = {

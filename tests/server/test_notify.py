@@ -122,7 +122,7 @@ def test_watchdog_withheld_when_a_stage_is_stuck(notify_socket, monkeypatch):
 
 
 # ------------------------------------------------------------------------------ the systemd unit
-UNIT = __import__("pathlib").Path(__file__).resolve().parents[1] / "systemd" / "mdcad.service"
+UNIT = __import__("pathlib").Path(__file__).resolve().parents[2] / "systemd" / "mdcad.service"
 
 
 def _unit_settings() -> dict[str, list[str]]:

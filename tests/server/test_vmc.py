@@ -168,7 +168,7 @@ def test_run_refuses_a_bad_vmc_flag_in_one_line(flag):
     import sys
     from pathlib import Path
 
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     env = dict(os.environ, PYTHONPATH=str(root) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     r = subprocess.run([sys.executable, "-m", "mdcad", "run", "--vmc", flag], capture_output=True, text=True,
                        env=env, timeout=120)  # fmt: skip
@@ -183,7 +183,7 @@ def test_run_exits_78_for_a_vmc_destination_outside_allow():
     import sys
     from pathlib import Path
 
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     env = dict(os.environ, PYTHONPATH=str(root) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     r = subprocess.run([sys.executable, "-m", "mdcad", "run", "--port", "0", "--vmc", "192.0.2.7:39539"],
                        capture_output=True, text=True, env=env, timeout=120)  # fmt: skip

@@ -26,7 +26,7 @@ from mdcad.server import protocol as P
 from mdcad.server.client import free_udp_port
 from mdcad.server.vmc import to_unity
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 CLIENTS = ROOT / "clients"
 pytestmark = pytest.mark.slow  # one daemon for the module, started once (~20 s on a loaded machine)
 

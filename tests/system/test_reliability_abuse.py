@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 from protocol_check import validate
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "tools"))
 
 from fuzz_daemon import udp_queue  # noqa: E402

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 KEEP = '{"class":"POSE","t":0.0,"seq":0}\n'
 
 #: (command as in the docs' table, exit status, what stderr says). Placeholders: REC a recording,

@@ -21,7 +21,7 @@ from mdcad.errors import ConfigError
 from mdcad.server import protocol as P
 from mdcad.server.server import PoseServer, ServerThread
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 UNIT = ROOT / "systemd" / "mdcad.service"
 
 

@@ -54,7 +54,7 @@ def test_pose_unseen_field_on_the_wire():
     from mdcad.server import protocol as P
     from mdcad.tracker.pose import PoseEstimate
 
-    schema = json.loads((Path(__file__).resolve().parents[1] / "schema" / "protocol-v1.json").read_text())
+    schema = json.loads((Path(__file__).resolve().parents[2] / "schema" / "protocol-v1.json").read_text())
     validator = jsonschema.Draft202012Validator(schema)
     legs = ["rhip", "rknee", "rankle", "lhip", "lknee", "lankle"]
     pose = PoseEstimate(3, 0.1, False, np.zeros(22), np.ones((14, 3)), 0.9, 500, unseen=legs)
