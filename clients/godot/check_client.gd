@@ -1,4 +1,4 @@
-# Headless check of mdcad_client.gd against a running daemon (used by tests/test_clients.py):
+# Headless check of mdcad_client.gd against a running daemon (used by tests/system/test_clients.py):
 #   MDCAD_HOST=127.0.0.1 MDCAD_PORT=7110 MDCAD_COUNT=20 godot3-server --path clients/godot -s check_client.gd
 # Builds a Skeleton with the 17 bones, lets the client node fit its rests and move it, and prints per
 # pose how far each bone's global position lies from the POSE's joint (mapped into Godot's frame).

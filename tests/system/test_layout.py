@@ -1,12 +1,18 @@
 """The package's layout: no import cycles between mdcad's modules (imports inside functions
-included), so each stage can be read, tested and replaced from the bottom up."""
+included), so each stage can be read, tested and replaced from the bottom up; and the tests' layout:
+every test file where tests/README.md says it goes, no two test modules with one name."""
 
 from __future__ import annotations
 
 import ast
+from collections import Counter
 from pathlib import Path
 
-PKG = Path(__file__).resolve().parents[2] / "mdcad"
+ROOT = Path(__file__).resolve().parents[2]
+PKG = ROOT / "mdcad"
+TESTS = ROOT / "tests"
+CROSS_CUTTING = {"system", "golden"}  # tests/README.md: tests of no single package folder
+MIRRORED = {"mdeval": ROOT / "mdeval", "tools": ROOT / "tools"}  # repository folders besides mdcad/
 
 
 def _modules() -> dict[str, Path]:
@@ -90,3 +96,45 @@ def test_no_import_cycles_in_mdcad():
     assert {"mdcad.likelihood.opencl", "mdcad.sensors.base", "mdcad.sim.rig"} <= set(graph)
     assert "mdcad.likelihood.device" in graph["mdcad.likelihood.opencl"]  # the graph sees lazy imports
     assert cycles(graph) == []
+
+
+def misplaced(paths: list[Path]) -> list[str]:
+    """The test files (paths under tests/) that are not where tests/README.md puts them: in tests/
+    itself only test_<module>.py of a module at mdcad's top level; tests/<a>/<b>/... mirrors
+    mdcad/<a>/<b>/ (or mdeval/, tools/); tests/system/ and tests/golden/ hold the cross-cutting ones."""
+    wrong = []
+    for p in paths:
+        rel = p.relative_to(TESTS)
+        folders = rel.parts[:-1]
+        if not folders:
+            ok = (PKG / f"{p.stem.removeprefix('test_')}.py").is_file()
+        elif folders[0] in CROSS_CUTTING:
+            ok = True
+        elif folders[0] in MIRRORED:
+            ok = MIRRORED[folders[0]].joinpath(*folders[1:]).is_dir()
+        else:
+            ok = any(PKG.joinpath(*folders).glob("*.py"))
+        if not ok:
+            wrong.append(rel.as_posix())
+    return wrong
+
+
+def test_the_placement_check_finds_a_misplaced_test():
+    good = ["test_config.py", "fusion/test_a.py", "tracker/proposals/test_b.py", "system/test_c.py",
+            "golden/test_d.py", "mdeval/test_e.py", "tools/test_f.py"]  # fmt: skip
+    bad = ["test_nothing.py", "nowhere/test_g.py", "tracker/nowhere/test_h.py", "tools/nowhere/test_i.py"]
+    assert misplaced([TESTS / p for p in good + bad]) == bad
+
+
+def test_every_test_file_mirrors_a_package_folder_or_is_cross_cutting():
+    tests = sorted(TESTS.rglob("test_*.py"))
+    assert len(tests) > 50 and TESTS / "system" / "test_layout.py" in tests
+    assert misplaced(tests) == [], "see tests/README.md for where a test goes"
+
+
+def test_no_two_test_modules_share_a_name():
+    """Without __init__.py files pytest imports each test module by its file name: two equal names
+    in two folders would clash."""
+    names = Counter(p.name for p in TESTS.rglob("*.py"))
+    assert names["conftest.py"] == 1
+    assert [n for n, k in names.items() if k > 1] == []

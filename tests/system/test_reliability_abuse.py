@@ -38,7 +38,7 @@ def daemon():
     cfg = parse_config(
         {
             # every client here is 127.0.0.1: the per-address share is the global table (the
-            # per-address limits have tests of their own, tests/test_server_access.py)
+            # per-address limits have tests of their own, tests/server/test_server_access.py)
             "server": {"max_subscribers": MAX_SUBS, "lease_s": LEASE_S, "max_per_address": 3 * MAX_SUBS,
                        "max_per_network": 3 * MAX_SUBS},
             "tracker": {"particles": 200, "max_points": 600},
