@@ -9,7 +9,7 @@ import pytest
 
 from mdcad.config import load_config
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 spec = importlib.util.spec_from_file_location("distributed_bench", ROOT / "tools" / "distributed_bench.py")
 bench = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(bench)
