@@ -88,10 +88,13 @@ def test_two_node_processes_and_a_fusion_process(tmp_path):
     try:
         with PoseClient("127.0.0.1", uport, timeout=2.0) as c:
             assert _until(lambda: _status(uport), 120), "fusion node does not answer"
+            # the watcher's subscription reaches the fusion node's session some time after it is
+            # declared: the UDP poses are collected once the Zenoh key delivers, so both streams
+            # cover the same stretch
+            assert _until(lambda: zposes, 150), "no pose on the Zenoh key mdcad/poses"
             c.subscribe()
             got = list(c.poses(count=20, idle_timeout=150))
         assert len(got) == 20 and all(p["class"] == "POSE" for p in got)
-        assert _until(lambda: zposes, 10), "no pose on the Zenoh key mdcad/poses"
         zs = {z["seq"]: z for z in (json.loads(b) for b in list(zposes))}
         common = [p for p in got if p["seq"] in zs]
         assert common, "the Zenoh key and the UDP stream share no pose"
