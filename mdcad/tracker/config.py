@@ -8,7 +8,7 @@ from mdcad.tracker.bodyfit import BodyFitConfig
 
 __all__ = ["TrackerConfig", "DEFAULT_SIGMAS", "FilterConfig", "ProposalsConfig", "HeadingConfig",
            "FeetConfig", "BackwardsConfig", "CrossedLegsConfig", "RedetectConfig", "UnseenConfig",
-           "ClutterConfig", "FacingConfig"]
+           "ClutterConfig", "FacingConfig", "SupportConfig"]
 
 #: Per-frame motion-model standard deviations (eq. 6) per partition, in metres for the
 #: pelvis translation and radians for angles, for 30 Hz frames. Ordered as the
@@ -258,6 +258,47 @@ class ClutterConfig:
 
 
 @dataclass
+class SupportConfig:
+    """``tracker.support``: the floor carries the body (a prior on the legs, not a special case
+    of one scene). While the cloud reaches the floor (points lower than ``seen_below`` of the
+    height: the lower legs are in view), a leg hypothesis whose ankle ends more than
+    ``tolerance`` (m) above its standing height (``filter.ankle_height`` above z = 0) costs, on
+    top of its eq. (8) sum, as if each of its scored points were unexplained once per
+    ``softness`` (m) of excess, squared. While tracking, the lower of the two ankles counts (the
+    other leg at its last estimate), so that one leg may kick, step or climb while the other
+    stands; an initialisation's search asks it of each leg. A loose skirt or coat has many more
+    points than the shins below it, and legs folded up into it would otherwise explain them
+    better than the legs that stand on the floor.
+
+    enabled: apply it (False, the default: the likelihood alone, as in the paper; see
+        docs/tracking.md for what it did on the development part and why it is off).
+    tracking: apply it in the frame-to-frame tracking of the legs too, not only in the searches
+        from the uniform prior (initialisation, re-detection).
+    tolerance: the excess height (m) that costs nothing: a stride, a run's flight, a small jump.
+    softness: the excess (m) beyond the tolerance that costs one alpha^2 per scored point.
+    seen_below: the cloud must hold at least ``min_points`` points below this fraction of the
+        height (the lower legs are seen; an upper body alone, someone behind a desk, are free).
+    min_points: see ``seen_below``.
+    """
+
+    enabled: bool = False
+    tracking: bool = True
+    tolerance: float = 0.25
+    softness: float = 0.05
+    seen_below: float = 0.15
+    min_points: int = 5
+
+    def __post_init__(self):
+        for key in ("enabled", "tracking"):
+            if not isinstance(getattr(self, key), bool):
+                raise ValueError(f"tracker.support.{key} must be true or false, got {getattr(self, key)!r}")
+        _check("support", {
+            "tolerance": (self.tolerance >= 0.0, ">= 0"), "softness": (self.softness > 0.0, "> 0"),
+            "seen_below": (0.0 < self.seen_below < 1.0, "in (0, 1)"),
+            "min_points": (self.min_points >= 1, ">= 1")})  # fmt: skip
+
+
+@dataclass
 class FacingConfig:
     """The facing cue (``tracker.proposals.facing``): with the lower legs out of view (no point
     lower than the knees of legs hanging straight) and every camera on one side of the person
@@ -323,6 +364,7 @@ class TrackerConfig:
     body_fit: the online fit of the body's dimensions to the cloud, ``subject.yaml`` or the
         height's standard proportions as its prior (:class:`~mdcad.tracker.bodyfit.BodyFitConfig`).
     clutter: the clutter term for points of the static scene (:class:`ClutterConfig`).
+    support: the floor carries the body, a prior on the legs (:class:`SupportConfig`).
     candidates: compare the other person-shaped clusters the fusion sends with the cloud
         (``fusion.candidates``): at every (re-)initialisation each is initialised on and the
         best explained kept, and while tracking the cluster nearest the track is followed
@@ -355,6 +397,7 @@ class TrackerConfig:
     proposals: ProposalsConfig = field(default_factory=ProposalsConfig)
     body_fit: BodyFitConfig = field(default_factory=BodyFitConfig)
     clutter: ClutterConfig = field(default_factory=ClutterConfig)
+    support: SupportConfig = field(default_factory=SupportConfig)
     candidates: bool = True
     candidate_switch: float = 0.3
 

@@ -33,6 +33,7 @@ from mdcad.model.kinematics import (
     constrain_arms,
     forward_kinematics,
     limb_root,
+    limb_transforms,
     limb_world_to_part,
     rigid_inverse,
     torso_frame,
@@ -298,6 +299,28 @@ class PartitionedFilter:
             best = np.minimum(best, np.einsum("ij,ij->i", d, d))
         return idx[best < margin**2]
 
+    # ------------------------------------------------------------------ the floor carries the body
+    def support_top(self, pts) -> float | None:
+        """The highest an ankle may end without cost (``tracker.support``: the standing ankle
+        height plus the tolerance, m above z = 0), or None when the prior is off or the cloud
+        does not reach the floor (no lower legs in view)."""
+        sup, d = self.config.support, self.dims
+        if not sup.enabled or len(pts) == 0:
+            return None
+        if np.count_nonzero(pts[:, 2] < sup.seen_below * d.height) < sup.min_points:
+            return None
+        return self.config.filter.ankle_height * d.height + sup.tolerance
+
+    def support_cost(self, name, R_t, root, angles, n, top, other=np.inf) -> np.ndarray:
+        """``(m,)`` the support prior's cost (nats, as eq. 8's) of leg ``name`` at ``(m, 4)``
+        angles scored on ``n`` points: ``n alpha^2 / (2 sigma^2) ((z - top) / softness)^2`` for
+        the part of the lower of its ankle's height ``z`` and ``other`` (the other ankle's, or
+        inf) above ``top``: each ``softness`` of excess as if all ``n`` were unexplained."""
+        cfg = self.config
+        z = limb_transforms(name, R_t, root, angles, self.dims)[1][:, 2]
+        excess = np.maximum(np.minimum(z, other) - top, 0.0) / cfg.support.softness
+        return n * cfg.alpha**2 / (2.0 * cfg.sigma**2) * excess * excess
+
     # ------------------------------------------------------------------ tracking
     def sigmas(self, name: str) -> np.ndarray:
         """``(d,)`` eq. (6)'s standard deviations of partition ``name`` for this frame: the
@@ -341,8 +364,9 @@ class PartitionedFilter:
         W, joints = fk.world_to_part()[0], fk.joints[0]
         C = self.costs(W=W)
         head = self.head_cost(pts, x)
+        top = self.support_top(pts)
         for batch in [(name,) for name in limbs] if init else (LIMBS,):
-            jobs = []
+            jobs, scored = [], {}
             bases = other_parts_costs(C, head, batch)
             for name in batch:
                 dof = list(PARTITIONS[name])
@@ -355,20 +379,26 @@ class PartitionedFilter:
                 if len(idx) < cfg.filter.min_limb_points and not init:
                     continue  # limb not seen: keep its previous estimate
                 jobs.append((name, dof, base, root, wide, self.prepare(idx, base[idx])))
+                scored[name] = len(idx)
             if not jobs:
                 continue
             if init:
                 (name, dof, _, root, _, ctx), = jobs
-                P, est = search_limb(self, self.limb_score(name, ctx, R_t[0], root), LOWER[dof], UPPER[dof],
-                                     layers, CONSTRAIN.get(name))  # fmt: skip
+                score = self.limb_score(name, ctx, R_t[0], root)
+                if top is not None and name.endswith("leg"):  # each leg stands in an initialisation
+                    score = self.supported(score, name, R_t[0], root, scored[name], top)
+                P, est = search_limb(self, score, LOWER[dof], UPPER[dof], layers, CONSTRAIN.get(name))
                 Ps, ests = [P], [est]
             else:
                 names = [j[0] for j in jobs]
+                score = self.limbs_score(jobs, R_t[0])
+                if top is not None and cfg.support.tracking and any(n.endswith("leg") for n in names):
+                    score = self._supported_batch(score, jobs, scored, R_t[0], joints, top)
                 # eq. (6): each limb's particles diffused with its sigmas in the first layer
                 Ps, ests, _ = anneal_batch(
                     self.rng, np.stack([h.particles[n] for n in names]),
                     np.stack([self.sigmas(n) for n in names]), layers, cfg.layer_decay, cfg.survival,
-                    self.limbs_score(jobs, R_t[0]),
+                    score,
                     np.stack([LOWER[j[1]] for j in jobs]), np.stack([UPPER[j[1]] for j in jobs]),
                     first_noise=first_noise, constrain=[CONSTRAIN.get(n) for n in names],
                     normal=self.normal.take)  # fmt: skip
@@ -381,6 +411,31 @@ class PartitionedFilter:
                 h.particles[name] = np.array(P)
         h.x = x
         h.W = W
+
+    def supported(self, score, name, R_t, root, n, top, other=np.inf):
+        """``score`` (a limb search's log-likelihood, ``(m, 4) -> (m,)``, ``k`` parts) less the support cost of
+        the whole leg on ``n`` points (the upper part alone, ``k = 1``, leaves the ankle open:
+        no cost); ``other``: the other ankle's height (inf: this leg must stand)."""
+
+        def supported(p, k=2):
+            out = score(p, k=k)
+            return out if k < 2 else out - self.support_cost(name, R_t, root, p, n, top, other)
+
+        return supported
+
+    def _supported_batch(self, score, jobs, scored, R_t, joints, top):
+        """``score`` of a tracked batch of limbs less each leg's support cost, the lower of its
+        ankle and the other ankle at ``joints`` (the pose before the batch) counting."""
+        other = {"rleg": joints[JOINT_INDEX["lankle"], 2], "lleg": joints[JOINT_INDEX["rankle"], 2]}
+
+        def supported(p):
+            out = np.array(score(p), dtype=np.float64)
+            for i, (name, _, _, root, _, _) in enumerate(jobs):
+                if name in other:
+                    out[i] -= self.support_cost(name, R_t, root, p[i], scored[name], top, other[name])
+            return out
+
+        return supported
 
     # ------------------------------------------------------------------ motion model
     def begin_frame(self, dt: float) -> None:

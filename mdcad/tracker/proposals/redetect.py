@@ -15,13 +15,24 @@ from __future__ import annotations
 
 import numpy as np
 
-from mdcad.model.kinematics import LOWER, PARTITION_PARTS, PARTITIONS, UPPER, limb_world_to_part, torso_frame
+from mdcad.model.kinematics import (
+    JOINT_INDEX,
+    LOWER,
+    PARTITION_PARTS,
+    PARTITIONS,
+    UPPER,
+    limb_world_to_part,
+    torso_frame,
+)
 from mdcad.tracker.config import RedetectConfig
 from mdcad.tracker.filter import CONSTRAIN, LIMBS, PartitionedFilter, other_parts_costs, search_limb
 from mdcad.tracker.proposals.base import Candidate, Proposal, accept
 from mdcad.tracker.state import Hypothesis, TrackFrame
 
 __all__ = ["Redetect"]
+
+#: The ankle whose height, beside a leg's own, the support prior counts (``tracker.support``).
+OTHER_ANKLE = {"rleg": "lankle", "lleg": "rankle"}
 
 
 class Redetect(Proposal):
@@ -67,6 +78,7 @@ class Redetect(Proposal):
         C = filt.costs(W=W)
         head = filt.head_cost(pts, x)
         found = False
+        top = filt.support_top(pts)
         for name in LIMBS:
             dof = list(PARTITIONS[name])
             base = other_parts_costs(C, head, (name,))[name]  # C as a limb re-found before left it
@@ -77,6 +89,9 @@ class Redetect(Proposal):
             if frame.index < wait[0]:
                 continue  # a recent search found nothing better: back off
             score = filt.limb_score(name, filt.prepare(idx, base[idx]), R_t[0], root)  # the whole reach
+            if top is not None and name in OTHER_ANKLE:  # the floor carries the body (tracker.support)
+                other = filt.fk(x).joints[0][JOINT_INDEX[OTHER_ANKLE[name]], 2]
+                score = filt.supported(score, name, R_t[0], root, len(idx), top, other)
             P2, est2 = search_limb(filt, score, LOWER[dof], UPPER[dof], filt.config.init_layers,
                                    CONSTRAIN.get(name))  # fmt: skip
             ll = score(np.stack([x[dof], est2]))
