@@ -231,17 +231,20 @@ def test_camera_that_raises_or_stops_is_reopened_with_backoff(rig3, mode):
 def test_camera_returning_garbage(rig3, mode):
     """NaN depth is repaired to 'no reading'; wrong shapes and stamps going backwards are rejected and
     counted, and the camera shows stalled; all-zero depth adds no points and shows the camera
-    degraded. The track goes on."""
+    degraded. The track goes on: of the poses in the second half of the fault (at least 20 poses
+    in all: the cloud loses a camera's points at once, and a track that stumbles there sends its
+    first three poses after a re-initialisation as lost), at least half are tracked."""
     d, faulty, w = rig3
     name = faulty.name
     before = cam_status(d, name)
     t0 = time.monotonic()
     faulty.mode = mode
-    states = watch_states(d, name, 3.0, until=lambda: len(w.since(t0)) >= 2 and faulty.delivered[mode] > 5)
+    states = watch_states(d, name, 3.0, until=lambda: len(w.since(t0)) >= 20 and faulty.delivered[mode] > 5)
     after = cam_status(d, name)
     poses = w.since(t0)
     assert faulty.delivered[mode] > 5
-    assert len(poses) >= 2 and sum(not m["lost"] for m in poses) >= 0.5 * len(poses)
+    late = poses[len(poses) // 2:]
+    assert len(poses) >= 20 and sum(not m["lost"] for m in late) >= 0.5 * len(late), [m["lost"] for m in poses]
     for other in ("k0", "k2"):
         assert states[-1]["cameras"][other]["state"] == "online"
     if mode in ("shape", "backwards"):
