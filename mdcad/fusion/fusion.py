@@ -51,6 +51,10 @@ __all__ = ["FusionConfig", "Fusion", "intrinsics_from_zpd", "camera_from_zpd", "
 
 log = logging.getLogger("mdcad.fusion")
 
+#: ``fusion.still_release``: a cluster that moved (more than ``still_max``) in at most this
+#: share of the groups since it was taken is still.
+STILL_MOVED_SHARE = 0.2
+
 
 def intrinsics_from_zpd(zpd_mm: float, zpps_mm: float, width: int, height: int) -> dict[str, float]:
     """Pinhole intrinsics from a PrimeSense device's ZPD / ZPPS properties.
@@ -164,6 +168,15 @@ class FusionConfig:
     static_hold_s: float = 30.0  # ...and stays static this long after it was last seen outside the person
     # a person-shaped cluster with this fraction of static points is not a person (1 = off)
     static_person_max: float = 0.8
+    # a person moves, a shelf does not: the cluster sent first that has not moved since it was
+    # taken (its moving share, the points in voxels not steadily occupied for static_after_s,
+    # at most still_max over still_window_s) is let go for a person-shaped cluster that moves
+    # (a moving share of at least moving_min) and becomes static scene (False: off)
+    still_release: bool = True
+    still_window_s: float = 0.5
+    still_max: float = 0.06
+    moving_min: float = 0.5
+    still_gap_s: float = 1.0  # a voxel unseen this long (a passer-by hid it) is new when seen again
 
     @property
     def stride(self) -> int:
@@ -193,7 +206,7 @@ class FusionConfig:
                     "person_min_height", "view_margin", "person_max_bottom", "attach_margin",
                     "view_rescue", "person_cut_min_extent", "static_voxel", "static_after_s", "static_hold_s",
                     "floor_fit_band", "floor_fit_max_tilt_deg", "floor_fit_max_shift",
-                    "static_person_max"):  # fmt: skip
+                    "static_person_max", "still_window_s", "still_max", "moving_min", "still_gap_s"):  # fmt: skip
             v = getattr(self, key)
             positive = key not in (
                 "min_depth",
@@ -208,12 +221,19 @@ class FusionConfig:
                 "static_hold_s",
                 "floor_fit_max_shift",
                 "static_person_max",
+                "still_window_s",
+                "still_max",
+                "still_gap_s",
             )
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0 \
                     or (positive and v == 0):  # fmt: skip
                 bad(key, f"must be a {'positive' if positive else 'non-negative'} number, got {v!r}")
-        if not isinstance(self.person_cut_view, bool):
-            bad("person_cut_view", f"must be true or false, got {self.person_cut_view!r}")
+        for key in ("person_cut_view", "still_release"):
+            if not isinstance(getattr(self, key), bool):
+                bad(key, f"must be true or false, got {getattr(self, key)!r}")
+        for key in ("still_max", "moving_min"):
+            if getattr(self, key) > 1.0:
+                bad(key, f"must be a share in [0, 1], got {getattr(self, key)!r}")
         if self.static_person_max > 1.0:
             bad("static_person_max", f"must be at most 1 (1 = off), got {self.static_person_max!r}")
         if self.min_depth >= self.max_depth:
@@ -295,6 +315,12 @@ class Fusion:
         self._collect_floor = False
         self.static = StaticMap(cfg.static_voxel, cfg.static_after_s, hold_s=cfg.static_hold_s) \
             if cfg.static_map and cfg.segment else None  # fmt: skip
+        # the person-shaped clusters' voxels, person or not: which of them stay put (still_release)
+        self.still = StaticMap(cfg.static_voxel, cfg.static_after_s, gap_s=cfg.still_gap_s, hold_s=0.0) \
+            if cfg.still_release and self.static is not None else None  # fmt: skip
+        self._taken: list | None = None  # [time taken, groups counted, groups it moved in, centroid]
+        self._still_start: float | None = None
+        self.released = 0  # clusters let go as still (still_release)
 
     @property
     def needed_views(self) -> int:
@@ -545,9 +571,12 @@ class Fusion:
             follow, self._follow = self._follow, None
             if follow is not None:  # the tracker follows another cluster than the last one sent first
                 self.previous = follow
+                self._taken = None
             people = select_people(clusters, previous=self.previous, centre=centre,
                                    search_radius=cfg.search_radius, max_people=max(cfg.max_people,
                                                                                    1 + cfg.candidates))  # fmt: skip
+            if self.still is not None:
+                people = self._release_still(points, labels, clusters, people, t)
             extra["people"] = [{"centroid": c.centroid.tolist(), "size": c.size, "lo": c.lo.tolist(),
                                 "hi": c.hi.tolist()} for c in people[: cfg.max_people]]  # fmt: skip
             if people:
@@ -593,6 +622,60 @@ class Fusion:
             extra["static_points"] = int(np.count_nonzero(clutter))
         return PointCloud(points.astype(np.float32, copy=False), cam_ids.astype(np.uint8), float(t), int(seq),
                           tuple(names), miss, float(host_ts), extra, static=clutter)  # fmt: skip
+
+    def _release_still(self, points, labels, clusters, people, t):
+        """``fusion.still_release``: a person moves, a shelf or a chair does not. Each group the
+        points of the person-shaped clusters teach ``self.still`` which voxels stay occupied;
+        a cluster's moving share is the part of its points in voxels not steadily occupied for
+        ``static_after_s``. When the cluster sent first has moved (more than ``still_max``) in
+        at most ``STILL_MOVED_SHARE`` of the groups since it was taken (counted once the map
+        has had ``static_after_s`` + 0.5 s to settle, over at least ``still_window_s``), and
+        another person-shaped cluster
+        moves (``moving_min``), the first is let go: its voxels become static scene (so it is
+        no longer person-shaped, ``static_person_max``) and the moving cluster is sent first.
+        Returns the people, first the one to send."""
+        cfg = self.config
+        mask = np.isin(labels, [c.label for c in clusters if c.person])
+        if not mask.any():
+            return people
+        self.still.update(points[mask], t)
+        if not people:
+            return people
+        if self._still_start is None:
+            self._still_start = t
+        settled = self.still.lookup(points, t)
+
+        def moving(c) -> float:
+            return float(1.0 - np.mean(settled[labels == c.label]))
+
+        first = people[0]
+        prev = None if self._taken is None else self._taken[3]
+        if prev is None or np.hypot(*(first.centroid[:2] - prev[:2])) > cfg.search_radius:
+            self._taken = [t, 0, 0, first.centroid.copy()]  # a new cluster sent first
+            return people
+        self._taken[3] = first.centroid.copy()
+        begin = max(self._taken[0], self._still_start + cfg.static_after_s + 0.5)
+        if t < begin:
+            return people
+        self._taken[1] += 1
+        self._taken[2] += moving(first) > cfg.still_max
+        # still: it moved in at most STILL_MOVED_SHARE of the groups (someone passing close by
+        # joins its cluster or hides part of it for a moment)
+        if t - begin < cfg.still_window_s or self._taken[2] > STILL_MOVED_SHARE * self._taken[1]:
+            return people
+        movers = [c for c in clusters if c.person and c is not first and moving(c) >= cfg.moving_min]
+        if not movers:
+            return people
+        other = max(movers, key=lambda c: c.size)
+        self.static.mark(points[labels == first.label], t)
+        first.person = False
+        log.info("let go of a still cluster at (%.2f, %.2f) (moved in %d of %d groups over %.1f s) for one "
+                 "that moves at (%.2f, %.2f)", first.centroid[0], first.centroid[1], self._taken[2],
+                 self._taken[1], t - begin, other.centroid[0], other.centroid[1])  # fmt: skip
+        self.released += 1
+        self.previous = other.centroid.copy()
+        self._taken = [t, 0, 0, other.centroid.copy()]
+        return [other] + [c for c in people if c is not first and c is not other]
 
     def _fit_floor(self) -> None:
         """Refit the floor plane to the points near the current one (``fusion.floor_fit``): a

@@ -58,6 +58,12 @@ class StaticMap:
         steady = t - self.first[c] >= self.after_s
         self.static_until[c[steady]] = t + self.hold_s
 
+    def mark(self, points: np.ndarray, t: float) -> None:
+        """Mark the voxels of ``points`` ``(n, 3)`` static from ``t`` for ``hold_s`` (a cluster
+        found to be scene, not the person: ``fusion.still_release``)."""
+        if len(points):
+            self.static_until[self._cells(points)] = t + self.hold_s
+
     def lookup(self, points: np.ndarray, t: float) -> np.ndarray:
         """``(n,)`` bool: which of the person's points ``(n, 3)`` lie in a static voxel at ``t``."""
         if len(points) == 0:

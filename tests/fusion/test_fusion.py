@@ -596,3 +596,51 @@ def test_floor_fit_crops_a_floor_that_is_not_at_z0():
     assert far.floor_fits == 0 and far.floor_d == 0.0
     with pytest.raises(ValueError, match="floor_fit_every"):
         FusionConfig(floor_fit_every=0)
+
+
+# ----------------------------------------------------------------------------- still release
+def _still_and_mover(cams, cfg, seconds=3.0, mover=True, first="still"):
+    """Fuse ``seconds`` at 10 Hz of a figure standing still at (0, -0.8) and, with ``mover``,
+    one walking along y = 0.9 at 0.5 m/s; ``first``: the figure the fusion starts on. Returns
+    the fusion and, per group, the y of the cloud's mean (which figure was sent first)."""
+    fusion = Fusion(cams, cfg)
+    fusion.previous = np.array([0.0, -0.8, 1.0]) if first == "still" else np.array([-0.9, 0.9, 1.0])
+    ys = []
+    for i in range(int(seconds * 10)):
+        t = i / 10
+        people = [(0.0, -0.8)] + ([(-0.9 + 0.5 * t, 0.9)] if mover else [])
+        depths = {c.name: render(c, people=people, table=False)[0] for c in cams}
+        cloud = fusion.fuse(depths, t=t, seq=i)
+        ys.append(float(cloud.points[:, 1].mean()) if len(cloud.points) else float("nan"))
+    return fusion, np.array(ys)
+
+
+def test_a_still_cluster_sent_first_is_let_go_for_one_that_moves():
+    """fusion.still_release: the figure standing still that the fusion started on has not moved
+    once the map settled (1.5 s) and for still_window_s (0.5 s) after: it is let go, becomes
+    static scene, and the walking figure is sent first from then on; switched off, the still
+    figure keeps the cloud."""
+    cams = rig(2)
+    fusion, ys = _still_and_mover(cams, FusionConfig())
+    assert fusion.released == 1
+    assert np.all(np.abs(ys[:19] + 0.8) < 0.15), ys  # before 1.9 s: the still figure
+    switch = int(np.argmax(np.abs(ys - 0.9) < 0.15))
+    assert 19 <= switch <= 23 and np.all(np.abs(ys[switch:] - 0.9) < 0.15), ys
+    assert fusion.static.lookup(np.array([[0.17, -0.8, 1.2], [-0.17, -0.8, 1.2]]), 3.5).all()  # scene now
+    off, ys_off = _still_and_mover(cams, FusionConfig(still_release=False))
+    assert off.released == 0 and off.still is None and np.all(np.abs(ys_off + 0.8) < 0.15)
+
+
+def test_a_still_cluster_is_kept_with_nobody_moving_and_a_moving_one_is_never_let_go():
+    cams = rig(2)
+    alone, ys = _still_and_mover(cams, FusionConfig(), mover=False)  # someone standing still: stays
+    assert alone.released == 0 and np.all(np.abs(ys + 0.8) < 0.15)
+    walker, ys = _still_and_mover(cams, FusionConfig(), first="mover")  # the one sent first moves
+    assert walker.released == 0 and np.all(np.abs(ys - 0.9) < 0.15)
+
+
+@pytest.mark.parametrize("key,value", [("still_release", "yes"), ("still_window_s", -1.0), ("still_max", 1.5),
+                                       ("moving_min", -0.1)])
+def test_still_release_config_is_checked(key, value):
+    with pytest.raises(ValueError, match=f"fusion.{key}"):
+        FusionConfig(**{key: value})
