@@ -129,6 +129,8 @@ fusion:                    # depth -> one segmented person cloud in the world fr
   # segment: true          # cluster the cloud and keep the person (false: keep every cropped point)
   # cluster_tolerance: 0.05  # Euclidean clustering cell
   # min_cluster_points: 30 # smaller clusters are noise
+  # cluster_above: 0.10    # cluster what is this high over the floor, then attach the feet below (0 = all points):
+  #                        # the noise of a far floor just above the crop no longer joins people to furniture
   # max_people: 1          # clusters reported; the cloud is the first
   # search_radius: 1.0     # keep following the cluster nearest its last position within this
   # candidates: 2          # other person-shaped clusters sent with the cloud, for the tracker to compare

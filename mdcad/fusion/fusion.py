@@ -38,6 +38,7 @@ from mdcad.fusion.segmentation import (
     KINECT_DEPTH_STEP,
     BackgroundModel,
     attach_parts,
+    clusters_above,
     crop,
     describe_clusters,
     euclidean_clusters,
@@ -144,6 +145,10 @@ class FusionConfig:
     segment: bool = True  # False: no clustering, every cropped point is kept
     cluster_tolerance: float = 0.05  # voxel-grid cell of the Euclidean clustering
     min_cluster_points: int = 30
+    # cluster the points at least this high over the floor, then give the lower ones (the feet)
+    # the label of a neighbouring clustered cell: the noise of a far floor just above the crop
+    # no longer joins a person to everything else that stands on it (0 = cluster all points)
+    cluster_above: float = 0.10
     max_people: int = 1  # clusters reported in extra["people"]; the cloud is the first
     search_radius: float = 1.0  # keep following a cluster within this of the last position
     # other person-shaped clusters sent with the cloud (extra["candidates"]) for the tracker to
@@ -206,7 +211,8 @@ class FusionConfig:
                     "person_min_height", "view_margin", "person_max_bottom", "attach_margin",
                     "view_rescue", "person_cut_min_extent", "static_voxel", "static_after_s", "static_hold_s",
                     "floor_fit_band", "floor_fit_max_tilt_deg", "floor_fit_max_shift",
-                    "static_person_max", "still_window_s", "still_max", "moving_min", "still_gap_s"):  # fmt: skip
+                    "static_person_max", "still_window_s", "still_max", "moving_min", "still_gap_s",
+                    "cluster_above"):  # fmt: skip
             v = getattr(self, key)
             positive = key not in (
                 "min_depth",
@@ -224,6 +230,7 @@ class FusionConfig:
                 "still_window_s",
                 "still_max",
                 "still_gap_s",
+                "cluster_above",
             )
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0 \
                     or (positive and v == 0):  # fmt: skip
@@ -551,7 +558,11 @@ class Fusion:
         extra: dict = {"skipped": skipped, "cropped": int(len(points)), "people": [], "person": None,
                        "learning_background": learning}  # fmt: skip
         if cfg.segment and len(points):
-            labels, count = euclidean_clusters(points, cfg.cluster_tolerance, 1)
+            if cfg.cluster_above > 0:  # cluster above the floor's noise, then attach the feet
+                heights = points @ self.floor_n.astype(np.float32) + np.float32(self.floor_d)
+                labels, count = clusters_above(points, heights, cfg.cluster_tolerance, cfg.cluster_above)
+            else:
+                labels, count = euclidean_clusters(points, cfg.cluster_tolerance, 1)
             clusters = describe_clusters(points, labels, count, min_points=cfg.min_cluster_points,
                                          min_height=cfg.person_min_height, max_height=cfg.person_max_height,
                                          max_width=cfg.person_max_width,

@@ -34,6 +34,7 @@ __all__ = [
     "select_people",
     "describe_clusters",
     "attach_parts",
+    "clusters_above",
     "fit_floor_plane",
     "floor_frame",
     "KINECT_DEPTH_STEP",
@@ -203,6 +204,47 @@ def euclidean_clusters(points: np.ndarray, tolerance: float, min_points: int = 1
     labels = rank_of_root[point_comp].astype(np.int32)
     count = int(np.sum(sizes >= min_points))
     labels[labels >= count] = -1
+    return labels, count
+
+
+def clusters_above(points: np.ndarray, heights: np.ndarray, tolerance: float, above: float,
+                   rings: int = 2) -> tuple[np.ndarray, int]:  # fmt: skip
+    """:func:`euclidean_clusters` of the points at least ``above`` over the floor (``heights``
+    ``(n,)``, m), the lower ones then given the label of a clustered point in a neighbouring
+    cell of the same grid, ring by ring (``rings`` cells at most: the feet below the shins);
+    a low point with none (floor noise, a rug) is -1. The band just above the floor crop, where
+    the noise of a far floor lies, no longer joins everything that stands on it into one
+    cluster. ``above`` <= 0: the points as they are."""
+    n = len(points)
+    if above <= 0 or n == 0:
+        return euclidean_clusters(points, tolerance, 1)
+    high = heights >= above
+    labels = np.full(n, -1, np.int32)
+    if not high.any():
+        return labels, 0
+    labels[high], count = euclidean_clusters(points[high], tolerance, 1)
+    cells = np.floor(np.asarray(points, np.float64) / tolerance).astype(np.int64)
+    cells -= cells.min(0) - 1
+    dims = cells.max(0) + 2
+    stride = np.array([dims[1] * dims[2], dims[2], 1], dtype=np.int64)
+    key = cells @ stride
+    offsets = np.unique(np.concatenate([_OFFSETS @ stride, -(_OFFSETS @ stride)]))
+    for _ in range(max(0, int(rings))):
+        todo = np.flatnonzero(labels < 0)
+        done = np.flatnonzero(labels >= 0)
+        if len(todo) == 0:
+            break
+        order = np.argsort(key[done], kind="stable")
+        known, known_label = key[done][order], labels[done][order]
+        got = np.full(len(todo), -1, np.int32)
+        for off in offsets:
+            q = key[todo] + off
+            idx = np.minimum(np.searchsorted(known, q), len(known) - 1)
+            hit = (known[idx] == q) & (got < 0)
+            got[hit] = known_label[idx[hit]]
+        if not (got >= 0).any():
+            break
+        labels[todo] = got
     return labels, count
 
 

@@ -25,6 +25,7 @@ from mdcad.fusion.fusion import (
 from mdcad.fusion.segmentation import (
     BackgroundModel,
     attach_parts,
+    clusters_above,
     crop,
     describe_clusters,
     euclidean_clusters,
@@ -381,9 +382,13 @@ def test_person_between_two_cameras_precision_recall(scene2):
     assert prec >= 0.95 and rec >= 0.95, (prec, rec)
     assert set(cloud.camera_ids.tolist()) == {0, 1}
     assert np.linalg.norm(np.asarray(cloud.extra["person"])[:2]) < 0.1
-    # Without the floor crop the person stands on (is connected to) the floor: far worse precision.
-    worse = Fusion(cams, FusionConfig(floor_height=None)).fuse(depths, return_pixels=True)
+    # Without the floor crop the person stands on (is connected to) the floor: far worse
+    # precision, unless the clustering starts above the floor band (fusion.cluster_above)
+    worse = Fusion(cams, FusionConfig(floor_height=None, cluster_above=0.0)).fuse(depths, return_pixels=True)
     assert precision_recall(worse, labels, depths, 4)[0] < 0.5
+    above = Fusion(cams, FusionConfig(floor_height=None)).fuse(depths, return_pixels=True)
+    prec, rec = precision_recall(above, labels, depths, 4)
+    assert prec >= 0.95 and rec >= 0.95, (prec, rec)
 
 
 def test_background_model_segments_without_floor_crop(scene2):
@@ -578,10 +583,15 @@ def test_floor_fit_crops_a_floor_that_is_not_at_z0():
         raised.append(replace(c, T_world_camera=T))
     depths = {k: v[0] for k, v in rendered.items()}
     labels = {k: v[1] for k, v in rendered.items()}
-    off = Fusion(raised, FusionConfig(floor_fit=False))
+    off = Fusion(raised, FusionConfig(floor_fit=False, cluster_above=0.0))
     cloud = off.fuse(depths, return_pixels=True)
     precision_off, _ = precision_recall(cloud, labels, depths, off.config.stride)
     assert precision_off < 0.5  # the floor came along with the person
+    # clustered above the band, the floor 5 cm up no longer swallows the person either: only the
+    # floor within two cells of the feet comes along
+    above = precision_recall(Fusion(raised, FusionConfig(floor_fit=False)).fuse(depths, return_pixels=True),
+                             labels, depths, off.config.stride)  # fmt: skip
+    assert above[0] > 0.85 and above[1] > 0.95, above
     on = Fusion(raised, FusionConfig())
     on.fuse(depths)  # the first group fits the floor
     assert on.floor_fits == 1
@@ -644,3 +654,28 @@ def test_a_still_cluster_is_kept_with_nobody_moving_and_a_moving_one_is_never_le
 def test_still_release_config_is_checked(key, value):
     with pytest.raises(ValueError, match=f"fusion.{key}"):
         FusionConfig(**{key: value})
+
+
+def test_clusters_above_the_floor_band_separate_what_floor_noise_joins():
+    """Two people 1.2 m apart on a floor whose noise reaches 0.08 m above the crop: clustered as
+    they are, the band joins them into one; clustered above 0.10 m, they are two, their feet
+    (0.02-0.10 m, under their legs) go with them, and the band's points far from both are -1."""
+    rng = np.random.default_rng(7)
+    people = [rng.uniform([x - 0.15, -0.15, 0.10], [x + 0.15, 0.15, 1.7], (1500, 3)) for x in (-0.6, 0.6)]
+    feet = [rng.uniform([x - 0.12, -0.12, 0.02], [x + 0.12, 0.12, 0.10], (150, 3)) for x in (-0.6, 0.6)]
+    band = rng.uniform([-1.5, -1.0, 0.0], [1.5, 1.0, 0.08], (6000, 3))
+    pts = np.concatenate([*people, *feet, band])
+    heights = pts[:, 2]
+    labels, count = euclidean_clusters(pts, 0.05, 1)
+    assert labels[0] == labels[1500] and labels[0] == labels[3000]  # one cluster through the band
+    labels, count = clusters_above(pts, heights, 0.05, 0.10)
+    a, b = labels[0], labels[1500]
+    assert a >= 0 and b >= 0 and a != b
+    assert np.all(labels[:1500] == a) and np.all(labels[1500:3000] == b)
+    assert np.mean(labels[3000:3150] == a) > 0.9 and np.mean(labels[3150:3300] == b) > 0.9  # the feet
+    far = np.abs(np.abs(band[:, 0]) - 0.6) > 0.35
+    assert np.all(labels[3300:][far] == -1)
+    same, n = clusters_above(pts, heights, 0.05, 0.0)  # off: the points as they are
+    assert np.array_equal(same, euclidean_clusters(pts, 0.05, 1)[0])
+    with pytest.raises(ValueError, match="cluster_above"):
+        FusionConfig(cluster_above=-0.1)
