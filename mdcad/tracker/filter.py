@@ -413,8 +413,8 @@ class PartitionedFilter:
         h.W = W
 
     def supported(self, score, name, R_t, root, n, top, other=np.inf):
-        """``score`` (a limb search's log-likelihood, ``(m, 4) -> (m,)``, ``k`` parts) less the support cost of
-        the whole leg on ``n`` points (the upper part alone, ``k = 1``, leaves the ankle open:
+        """``score`` (a limb search's log-likelihood, ``(m, 4) -> (m,)``, ``k`` parts) less the
+        support cost of the whole leg on ``n`` points (the upper part alone, ``k = 1``, leaves the ankle open:
         no cost); ``other``: the other ankle's height (inf: this leg must stand)."""
 
         def supported(p, k=2):

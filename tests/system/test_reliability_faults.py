@@ -244,7 +244,8 @@ def test_camera_returning_garbage(rig3, mode):
     poses = w.since(t0)
     assert faulty.delivered[mode] > 5
     late = poses[len(poses) // 2:]
-    assert len(poses) >= 20 and sum(not m["lost"] for m in late) >= 0.5 * len(late), [m["lost"] for m in poses]
+    lost = [m["lost"] for m in poses]
+    assert len(poses) >= 20 and sum(not m["lost"] for m in late) >= 0.5 * len(late), lost
     for other in ("k0", "k2"):
         assert states[-1]["cameras"][other]["state"] == "online"
     if mode in ("shape", "backwards"):

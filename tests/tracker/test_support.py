@@ -42,7 +42,8 @@ def test_support_costs_nothing_standing_and_grows_with_the_ankle_raised():
     c = [float(filt.support_cost("rleg", R, root, a, 100, top)[0]) for a in (standing, knee_up, folded)]
     assert c[0] == 0.0 and 0.0 < c[1] < c[2]
     # one alpha^2 / (2 sigma^2) per point and softness of excess, squared
-    end = forward_kinematics(np.concatenate([x[:14], knee_up[0], x[18:]]), DIMS).joints[0][JOINT_INDEX["rankle"], 2]
+    y = np.concatenate([x[:14], knee_up[0], x[18:]])
+    end = forward_kinematics(y, DIMS).joints[0][JOINT_INDEX["rankle"], 2]
     assert c[1] == pytest.approx(100 / (2 * 0.35**2) * ((end - top) / 0.05) ** 2, rel=1e-6)
     # while the other ankle stands, a raised leg (a kick, a step) costs nothing
     other = float(forward_kinematics(x, DIMS).joints[0][JOINT_INDEX["lankle"], 2])
