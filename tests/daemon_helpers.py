@@ -105,14 +105,18 @@ def subprocess_env():
     return env
 
 
-def wait_ready(port: int, proc, timeout: float = 60.0) -> None:
-    """Until the daemon answers a padded WATCH (it binds before the pipeline warms up)."""
+def wait_ready(port: int, proc, timeout: float = 60.0, log=None) -> None:
+    """Until the daemon answers a padded WATCH (it binds before the pipeline warms up).
+    ``log()``: what to show if the daemon died meanwhile (default: the tail of its stderr)."""
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.settimeout(0.3)
     end = time.monotonic() + timeout
+    if log is None:
+        def log():
+            return proc.stderr.read().decode(errors="replace")[-2000:]
     try:
         while time.monotonic() < end:
-            assert proc.poll() is None, proc.stderr.read().decode(errors="replace")[-2000:]
+            assert proc.poll() is None, log()
             s.sendto(P.watch_request(), ("127.0.0.1", port))
             try:
                 s.recvfrom(2048)

@@ -53,8 +53,21 @@ __all__ = ["FusionConfig", "Fusion", "intrinsics_from_zpd", "camera_from_zpd", "
 log = logging.getLogger("mdcad.fusion")
 
 #: ``fusion.still_release``: a cluster that moved (more than ``still_max``) in at most this
-#: share of the groups since it was taken is still.
+#: share of the groups since it was taken is still; the groups are counted once the map has had
+#: ``static_after_s`` and this long (s) to settle.
 STILL_MOVED_SHARE = 0.2
+STILL_SETTLE_S = 0.5
+
+
+@dataclass
+class _Watched:
+    """The cluster sent first, watched by ``fusion.still_release``: when it was taken, where it
+    was last, the groups counted and those it moved in."""
+
+    since: float
+    centroid: np.ndarray
+    groups: int = 0
+    moved: int = 0
 
 
 def intrinsics_from_zpd(zpd_mm: float, zpps_mm: float, width: int, height: int) -> dict[str, float]:
@@ -325,7 +338,7 @@ class Fusion:
         # the person-shaped clusters' voxels, person or not: which of them stay put (still_release)
         self.still = StaticMap(cfg.static_voxel, cfg.static_after_s, gap_s=cfg.still_gap_s, hold_s=0.0) \
             if cfg.still_release and self.static is not None else None  # fmt: skip
-        self._taken: list | None = None  # [time taken, groups counted, groups it moved in, centroid]
+        self._watched: _Watched | None = None
         self._still_start: float | None = None
         self.released = 0  # clusters let go as still (still_release)
 
@@ -558,11 +571,9 @@ class Fusion:
         extra: dict = {"skipped": skipped, "cropped": int(len(points)), "people": [], "person": None,
                        "learning_background": learning}  # fmt: skip
         if cfg.segment and len(points):
-            if cfg.cluster_above > 0:  # cluster above the floor's noise, then attach the feet
-                heights = points @ self.floor_n.astype(np.float32) + np.float32(self.floor_d)
-                labels, count = clusters_above(points, heights, cfg.cluster_tolerance, cfg.cluster_above)
-            else:
-                labels, count = euclidean_clusters(points, cfg.cluster_tolerance, 1)
+            # clustered above the floor's noise band, the feet attached after (cluster_above)
+            heights = points @ self.floor_n.astype(np.float32) + np.float32(self.floor_d)
+            labels, count = clusters_above(points, heights, cfg.cluster_tolerance, cfg.cluster_above)
             clusters = describe_clusters(points, labels, count, min_points=cfg.min_cluster_points,
                                          min_height=cfg.person_min_height, max_height=cfg.person_max_height,
                                          max_width=cfg.person_max_width,
@@ -582,7 +593,7 @@ class Fusion:
             follow, self._follow = self._follow, None
             if follow is not None:  # the tracker follows another cluster than the last one sent first
                 self.previous = follow
-                self._taken = None
+                self._watched = None
             people = select_people(clusters, previous=self.previous, centre=centre,
                                    search_radius=cfg.search_radius, max_people=max(cfg.max_people,
                                                                                    1 + cfg.candidates))  # fmt: skip
@@ -640,13 +651,14 @@ class Fusion:
         a cluster's moving share is the part of its points in voxels not steadily occupied for
         ``static_after_s``. When the cluster sent first has moved (more than ``still_max``) in
         at most ``STILL_MOVED_SHARE`` of the groups since it was taken (counted once the map
-        has had ``static_after_s`` + 0.5 s to settle, over at least ``still_window_s``), and
-        another person-shaped cluster
-        moves (``moving_min``), the first is let go: its voxels become static scene (so it is
-        no longer person-shaped, ``static_person_max``) and the moving cluster is sent first.
-        Returns the people, first the one to send."""
+        has had ``static_after_s`` + ``STILL_SETTLE_S`` to settle, over at least
+        ``still_window_s``), and another person-shaped cluster moves (``moving_min``), the first
+        is let go: its voxels become static scene (so it is no longer person-shaped,
+        ``static_person_max``) and the moving cluster is sent first. Returns the people, first
+        the one to send."""
         cfg = self.config
-        mask = np.isin(labels, [c.label for c in clusters if c.person])
+        persons = [c for c in clusters if c.person]
+        mask = np.isin(labels, [c.label for c in persons])
         if not mask.any():
             return people
         self.still.update(points[mask], t)
@@ -654,38 +666,39 @@ class Fusion:
             return people
         if self._still_start is None:
             self._still_start = t
-        settled = self.still.lookup(points, t)
-
-        def moving(c) -> float:
-            return float(1.0 - np.mean(settled[labels == c.label]))
+        # each person-shaped cluster's moving share: its points in voxels not settled
+        lab = labels[mask]
+        unsettled = np.bincount(lab, weights=(~self.still.lookup(points[mask], t)).astype(np.float64))
+        size = np.bincount(lab, minlength=len(unsettled))
+        moving = {c.label: float(unsettled[c.label] / size[c.label]) for c in persons}
 
         first = people[0]
-        prev = None if self._taken is None else self._taken[3]
-        if prev is None or np.hypot(*(first.centroid[:2] - prev[:2])) > cfg.search_radius:
-            self._taken = [t, 0, 0, first.centroid.copy()]  # a new cluster sent first
+        w = self._watched
+        if w is None or np.hypot(*(first.centroid[:2] - w.centroid[:2])) > cfg.search_radius:
+            self._watched = _Watched(t, first.centroid.copy())  # a new cluster sent first
             return people
-        self._taken[3] = first.centroid.copy()
-        begin = max(self._taken[0], self._still_start + cfg.static_after_s + 0.5)
+        w.centroid = first.centroid.copy()
+        begin = max(w.since, self._still_start + cfg.static_after_s + STILL_SETTLE_S)
         if t < begin:
             return people
-        self._taken[1] += 1
-        self._taken[2] += moving(first) > cfg.still_max
+        w.groups += 1
+        w.moved += moving[first.label] > cfg.still_max
         # still: it moved in at most STILL_MOVED_SHARE of the groups (someone passing close by
         # joins its cluster or hides part of it for a moment)
-        if t - begin < cfg.still_window_s or self._taken[2] > STILL_MOVED_SHARE * self._taken[1]:
+        if t - begin < cfg.still_window_s or w.moved > STILL_MOVED_SHARE * w.groups:
             return people
-        movers = [c for c in clusters if c.person and c is not first and moving(c) >= cfg.moving_min]
+        movers = [c for c in persons if c is not first and moving[c.label] >= cfg.moving_min]
         if not movers:
             return people
         other = max(movers, key=lambda c: c.size)
         self.static.mark(points[labels == first.label], t)
         first.person = False
         log.info("let go of a still cluster at (%.2f, %.2f) (moved in %d of %d groups over %.1f s) for one "
-                 "that moves at (%.2f, %.2f)", first.centroid[0], first.centroid[1], self._taken[2],
-                 self._taken[1], t - begin, other.centroid[0], other.centroid[1])  # fmt: skip
+                 "that moves at (%.2f, %.2f)", first.centroid[0], first.centroid[1], w.moved, w.groups,
+                 t - begin, other.centroid[0], other.centroid[1])  # fmt: skip
         self.released += 1
         self.previous = other.centroid.copy()
-        self._taken = [t, 0, 0, other.centroid.copy()]
+        self._watched = _Watched(t, other.centroid.copy())
         return [other] + [c for c in people if c is not first and c is not other]
 
     def _fit_floor(self) -> None:

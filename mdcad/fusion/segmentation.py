@@ -148,6 +148,17 @@ def _components(n: int, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         lab = new
 
 
+def _cell_keys(points: np.ndarray, cell: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(key (n,), stride (3,), dims (3,))``: each point's cell of a grid of edge ``cell`` as
+    one integer (``cell index @ stride``), the cells counted from 1 with a cell of padding on
+    every side, so that adding a neighbour offset (``_OFFSETS @ stride``) never wraps."""
+    cells = np.floor(np.asarray(points, np.float64) / cell).astype(np.int64)
+    cells -= cells.min(0) - 1  # >= 1 so neighbour offsets never wrap
+    dims = cells.max(0) + 2
+    stride = np.array([dims[1] * dims[2], dims[2], 1], dtype=np.int64)
+    return cells @ stride, stride, dims
+
+
 def euclidean_clusters(points: np.ndarray, tolerance: float, min_points: int = 1) -> tuple[np.ndarray, int]:
     """Voxel-grid Euclidean clustering of ``(n, 3)`` points (metres).
 
@@ -159,11 +170,7 @@ def euclidean_clusters(points: np.ndarray, tolerance: float, min_points: int = 1
         return np.zeros(0, np.int32), 0
     if not tolerance > 0:
         raise ValueError(f"cluster tolerance must be positive, got {tolerance!r}")
-    cells = np.floor(np.asarray(points, np.float64) / tolerance).astype(np.int64)
-    cells -= cells.min(0) - 1  # >= 1 so neighbour offsets never wrap
-    dims = cells.max(0) + 2
-    stride = np.array([dims[1] * dims[2], dims[2], 1], dtype=np.int64)
-    key = cells @ stride
+    key, stride, dims = _cell_keys(points, tolerance)
     ukey, inv = np.unique(key, return_inverse=True)
     inv = inv.reshape(-1)
     m = len(ukey)
@@ -223,11 +230,7 @@ def clusters_above(points: np.ndarray, heights: np.ndarray, tolerance: float, ab
     if not high.any():
         return labels, 0
     labels[high], count = euclidean_clusters(points[high], tolerance, 1)
-    cells = np.floor(np.asarray(points, np.float64) / tolerance).astype(np.int64)
-    cells -= cells.min(0) - 1
-    dims = cells.max(0) + 2
-    stride = np.array([dims[1] * dims[2], dims[2], 1], dtype=np.int64)
-    key = cells @ stride
+    key, stride, _ = _cell_keys(points, tolerance)  # the same cell boundaries as the clustering's
     offsets = np.unique(np.concatenate([_OFFSETS @ stride, -(_OFFSETS @ stride)]))
     for _ in range(max(0, int(rings))):
         todo = np.flatnonzero(labels < 0)

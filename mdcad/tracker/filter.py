@@ -44,7 +44,7 @@ from mdcad.tracker.apf import NormalPool, anneal, anneal_batch
 from mdcad.tracker.config import TrackerConfig
 from mdcad.tracker.state import Hypothesis
 
-__all__ = ["PartitionedFilter", "make_likelihood", "search_limb", "LIMBS", "other_parts_costs",
+__all__ = ["PartitionedFilter", "make_likelihood", "search_limb", "LIMBS", "OTHER_ANKLE", "other_parts_costs",
            "TORSO_CONTEXT"]
 
 log = logging.getLogger("mdcad.tracker")
@@ -71,6 +71,9 @@ EXPLAINED = 0.25
 #: Each limb's reach beyond its bones (m, times the body's scale): arms, legs; and the margin
 #: (m) around the reach within which points are the limb's.
 REACH_ARM, REACH_LEG, REACH_MARGIN = 0.12, 0.10, 0.1
+#: The other leg's ankle, whose height the support prior counts beside a leg's own
+#: (``tracker.support``).
+OTHER_ANKLE = {"rleg": "lankle", "lleg": "rankle"}
 #: Weight of the newest velocity in the smoothed velocity (the rest: the previous one).
 VELOCITY_SMOOTHING = 0.5
 
@@ -414,8 +417,9 @@ class PartitionedFilter:
 
     def supported(self, score, name, R_t, root, n, top, other=np.inf):
         """``score`` (a limb search's log-likelihood, ``(m, 4) -> (m,)``, ``k`` parts) less the
-        support cost of the whole leg on ``n`` points (the upper part alone, ``k = 1``, leaves the ankle open:
-        no cost); ``other``: the other ankle's height (inf: this leg must stand)."""
+        support cost of the whole leg on ``n`` points (the upper part alone, ``k = 1``, leaves
+        the ankle open: no cost); ``other``: the other ankle's height (inf: this leg must
+        stand)."""
 
         def supported(p, k=2):
             out = score(p, k=k)
@@ -426,7 +430,7 @@ class PartitionedFilter:
     def _supported_batch(self, score, jobs, scored, R_t, joints, top):
         """``score`` of a tracked batch of limbs less each leg's support cost, the lower of its
         ankle and the other ankle at ``joints`` (the pose before the batch) counting."""
-        other = {"rleg": joints[JOINT_INDEX["lankle"], 2], "lleg": joints[JOINT_INDEX["rankle"], 2]}
+        other = {leg: joints[JOINT_INDEX[ankle], 2] for leg, ankle in OTHER_ANKLE.items()}
 
         def supported(p):
             out = np.array(score(p), dtype=np.float64)

@@ -19,10 +19,9 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "tools"))
 
+from daemon_helpers import wait_ready  # noqa: E402
 from fuzz_daemon import bad_datagrams  # noqa: E402
 from soak import Subscriber, daemon_env, free_port  # noqa: E402
-
-from mdcad.server import protocol as P  # noqa: E402
 
 CHEAP = "tracker: {particles: 200, max_points: 600}\n"
 TIMES: dict[str, float] = {}
@@ -47,21 +46,7 @@ class Running:
 
     def answers(self, timeout: float = 60.0) -> None:
         """Wait until a padded WATCH gets a reply (the socket is bound)."""
-        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        s.settimeout(0.2)
-        end = time.monotonic() + timeout
-        try:
-            while time.monotonic() < end:
-                assert self.proc.poll() is None, "".join(self.lines)[-3000:]
-                s.sendto(P.watch_request(), ("127.0.0.1", self.port))
-                try:
-                    s.recv(4096)
-                    return
-                except (TimeoutError, ConnectionRefusedError):
-                    continue
-            raise AssertionError("daemon did not answer")
-        finally:
-            s.close()
+        wait_ready(self.port, self.proc, timeout, log=lambda: "".join(self.lines)[-3000:])
 
     def terminate(self, label: str) -> tuple[int | None, float]:
         t0 = time.monotonic()

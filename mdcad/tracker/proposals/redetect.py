@@ -25,14 +25,18 @@ from mdcad.model.kinematics import (
     torso_frame,
 )
 from mdcad.tracker.config import RedetectConfig
-from mdcad.tracker.filter import CONSTRAIN, LIMBS, PartitionedFilter, other_parts_costs, search_limb
+from mdcad.tracker.filter import (
+    CONSTRAIN,
+    LIMBS,
+    OTHER_ANKLE,
+    PartitionedFilter,
+    other_parts_costs,
+    search_limb,
+)
 from mdcad.tracker.proposals.base import Candidate, Proposal, accept
 from mdcad.tracker.state import Hypothesis, TrackFrame
 
 __all__ = ["Redetect"]
-
-#: The ankle whose height, beside a leg's own, the support prior counts (``tracker.support``).
-OTHER_ANKLE = {"rleg": "lankle", "lleg": "rankle"}
 
 
 class Redetect(Proposal):
