@@ -207,8 +207,14 @@ class SimulationConfig:
     rate_hz: float = 30.0
     use_subject: bool = True  # give the tracker the simulated person's true dimensions (as a subject.yaml)
     render_process: bool = True  # render each simulated camera in a child process (not the daemon's)
+    render_priority: str = "camera"  # that process's priority: "camera" (above the daemon's) or "idle"
 
     def __post_init__(self):
+        from mdcad.sensors.simulated import PRIORITIES
+
+        if self.render_priority not in PRIORITIES:
+            raise ValueError(f"simulation.render_priority: must be one of {', '.join(PRIORITIES)}, "
+                             f"got {self.render_priority!r}")  # fmt: skip
         if not 1 <= self.cameras <= 8:
             raise ValueError("simulation.cameras: must be 1..8")
         if self.rate_hz <= 0:

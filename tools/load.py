@@ -86,7 +86,8 @@ def _env() -> dict:
 
 
 def measure(loops: int, seconds: float, budget_ms: float = 0.0, anytime: bool = True,
-            particles: int = 0, min_particles: int = 0) -> dict:
+            particles: int = 0, min_particles: int = 0, keep_log: Path | None = None,
+            render_priority: str = "camera") -> dict:
     """One run of `mdcad run` on the simulated rig beside ``loops`` busy loops; its figures."""
     from mdcad.errors import MdcadError
     from mdcad.model.kinematics import MARKERS
@@ -95,10 +96,10 @@ def measure(loops: int, seconds: float, budget_ms: float = 0.0, anytime: bool = 
 
     tracker = f", particles: {particles}" if particles else ""
     floor = f", min_particles: {min_particles}" if min_particles else ""
-    cfg_text = (f"simulation: {{cameras: 2, motion: {MOTION}, seed: {SEED}}}\n"
+    cfg_text = (f"simulation: {{cameras: 2, motion: {MOTION}, seed: {SEED}, render_priority: {render_priority}}}\n"
                 f"pipeline: {{anytime: {str(anytime).lower()}, budget_ms: {budget_ms}{floor}}}\n"
                 f"tracker: {{seed: 0{tracker}}}\n"
-                "logging: {level: warning}\n")  # fmt: skip
+                f"logging: {{level: {'info' if keep_log else 'warning'}}}\n")  # fmt: skip
     truth = SimulatedRig(cameras=2, motion=MOTION, seed=SEED)
     total = seconds + WARMUP_S + FIRST_TRACKED_S + 90.0  # start-up (kernels compiling) included
     with tempfile.TemporaryDirectory() as tmp, busy_loops(loops, total + 30):
@@ -148,6 +149,9 @@ def measure(loops: int, seconds: float, budget_ms: float = 0.0, anytime: bool = 
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait(5)
+            if keep_log:  # the daemon's log (INFO: each re-initialisation, heading switch) kept
+                log.seek(0)
+                Path(keep_log).write_text(log.read())
             log.close()
     arrived = np.array([p[0] for p in poses])
     msgs = [p[1] for p in poses]
@@ -161,7 +165,7 @@ def measure(loops: int, seconds: float, budget_ms: float = 0.0, anytime: bool = 
     work = status.get("work", {})
     return {
         "loops": loops, "seconds": seconds, "budget_ms": work.get("budget_ms", budget_ms),
-        "anytime": anytime, "poses": len(msgs),
+        "anytime": anytime, "render_priority": render_priority, "poses": len(msgs),
         "first_tracked_s": round(first - first_any, 1) if first is not None else None,
         "poses_per_s": round(rate, 2),
         "tracked_per_s": round(rate * len(tracked) / max(len(msgs), 1), 2),
@@ -284,6 +288,9 @@ def main(argv=None) -> int:
     r.add_argument("--no-anytime", action="store_true", help="the tracker at its configured work")
     r.add_argument("--min-particles", type=int, default=0, help="pipeline.min_particles (0: the config)")
     r.add_argument("--json", type=Path)
+    r.add_argument("--log", type=Path, help="keep the daemon's log (INFO level) in this file")
+    r.add_argument("--render-priority", default="camera", choices=("camera", "idle"),
+                   help="simulation.render_priority of the simulated cameras' renderers")
     t = sub.add_parser("table", help="accuracy as the budget shrinks")
     t.add_argument("--loops", type=int, default=2)
     t.add_argument("--seconds", type=float, default=40.0)
@@ -330,7 +337,8 @@ def main(argv=None) -> int:
             a.json.write_text(json.dumps(res, indent=1) + "\n")
         return 0
     if a.cmd == "run":
-        results = [measure(a.loops, a.seconds, a.budget_ms, not a.no_anytime, min_particles=a.min_particles)]
+        results = [measure(a.loops, a.seconds, a.budget_ms, not a.no_anytime, min_particles=a.min_particles,
+                           keep_log=a.log, render_priority=a.render_priority)]
     else:
         results = [measure(a.loops, a.seconds, float(x)) for x in a.budgets.split(",")]
     print(f"# host: {socket.gethostname()}, {os.cpu_count()} cores, load average at the end "

@@ -115,7 +115,7 @@ class SensorNode:
             rig.clock_origin = origin
             cameras = list(rig.cameras)
             chosen = node.cameras or [c.name for c in cameras]
-            sources = [rig_source(rig, c, process=s.render_process) for c in chosen]
+            sources = [rig_source(rig, c, process=s.render_process, priority=s.render_priority) for c in chosen]
         else:
             from mdcad.formats.v1 import load_rig
             from mdcad.sensors.recorded import set_replay_start

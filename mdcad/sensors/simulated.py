@@ -22,8 +22,10 @@ Options: ``motion`` (name or .bvh path; default the simulator's default), ``seed
 ``cameras`` (number of cameras of the rig, 2), ``rate_hz`` (camera rate, 30), ``play`` (the
 rig camera this source plays; default the source's name), ``rig`` (a SimulatedRig to join),
 ``process`` (bool, default False: render in a child process of its own, see below),
-``fallback`` (bool, default True: with ``process``, a frame the renderer has not drawn a frame
-period after it is due is drawn in this process instead, counted in ``rendered_here``).
+``priority`` (``camera``, the default, or ``idle``: the renderer process's scheduling, see below),
+``fallback`` (bool, default True at ``idle`` priority, else False: with ``process``, a frame the
+renderer has not drawn a frame period after it is due is drawn in this process instead, counted
+in ``rendered_here``).
 
 **Rendering in a child process** (``process=True``, what the daemon uses): ray casting two
 640x480 cameras and the sensor model at 30 Hz costs about half a core of NumPy in the
@@ -35,22 +37,28 @@ keeps the pacing and the stamps. Like a real camera's driver, the frames then co
 daemon a copy. A renderer that dies or stops answering is a camera fault (``SourceError``);
 reopening the source starts a new one.
 
-The renderer works **one frame ahead, at idle priority** (``SCHED_IDLE``; ``RENDERER_NICE``
-where that is refused): as soon as a
-frame is handed over, the next one (whose capture time the rig's clock already knows) is
-requested, and the renderer process draws it in the time the tracker leaves idle. A real
-camera's frames are made by its own hardware; rendering them at the moment they are due
-instead took a core from the tracker's kernels at the worst moment and delayed each frame by
-its rendering time (5-8 ms, varying: the wait for a group's last camera varied with it). The
-frame is still handed over no earlier than its capture time, and ``host_ts`` is stamped then:
-a renderer that falls behind delays the frame, and the stamps say so. A reader that skips
-frames gets the newest due frame rendered on demand (the one rendered ahead is discarded).
-At idle priority the renderer gets almost no time on a loaded machine (other processes keep
-every core busy): with ``fallback`` a frame it has not drawn a frame period after it is due is
-drawn in the source's own process, at the source's priority (the renderer finishes its frame
-meanwhile, and is asked again once it has); a renderer that ends is still a camera fault (without
-``fallback``, one silent for ``RENDERER_FRAME_S`` too). The renderer starts (imports, the rig) at
-the source's priority and drops to idle priority once ready.
+The renderer works **one frame ahead**: as soon as a frame is handed over, the next one (whose
+capture time the rig's clock already knows) is requested and drawn meanwhile; rendering each
+frame at the moment it is due instead took a core from the tracker's kernels at the worst moment
+and delayed each frame by its rendering time (5-8 ms, varying). The frame is still handed over no
+earlier than its capture time, and ``host_ts`` is stamped then: a renderer that falls behind
+delays the frame, and the stamps say so. A reader that skips frames gets the newest due frame
+rendered on demand (the one rendered ahead is discarded). The renderer starts (imports, the rig)
+at the source's priority, then takes its own:
+
+- ``camera`` (the default): ``RENDERER_CAMERA_NICE`` (5 nice levels) above the process that
+  started it, where the system allows it (root, ``CAP_SYS_NICE``, an ``RLIMIT_NICE`` that permits
+  it; else at that process's priority). A real camera's frames come from its own hardware
+  whatever else the machine runs: a competing load (a game's busy cores) slows the daemon, not
+  its cameras. Without ``fallback`` a late renderer delays its frame; one silent for
+  ``RENDERER_FRAME_S`` is a camera fault.
+- ``idle``: ``SCHED_IDLE`` (``RENDERER_NICE`` where that is refused), in the time the tracker
+  leaves idle. It then gets almost no time on a loaded machine (other processes keep every core
+  busy): with ``fallback`` (its default) a frame it has not drawn a frame period after it is due
+  is drawn in the source's own process, at the source's priority, where it holds the interpreter
+  the tracker needs (the renderer finishes its frame meanwhile, and is asked again once it has).
+
+A renderer that ends is a camera fault at either priority.
 """
 
 from __future__ import annotations
@@ -90,15 +98,15 @@ def shared_rig(cameras: int = 2, motion: str | None = None, seed: int = 0, rate_
         return rig
 
 
-def rig_source(rig, name: str, process: bool = False) -> SimulatedSource:
+def rig_source(rig, name: str, process: bool = False, priority: str = "camera") -> SimulatedSource:
     """A live source playing camera ``name`` of ``rig`` (a :class:`~mdcad.sim.rig.SimulatedRig`;
-    ``process``: rendered in a child process of its own)."""
-    return SimulatedSource(name, rig.camera(name), rig=rig, process=process)
+    ``process``: rendered in a child process of its own, at ``priority``)."""
+    return SimulatedSource(name, rig.camera(name), rig=rig, process=process, priority=priority)
 
 
-def rig_sources(rig, process: bool = False) -> list[SimulatedSource]:
+def rig_sources(rig, process: bool = False, priority: str = "camera") -> list[SimulatedSource]:
     """One live source per camera of ``rig``."""
-    return [rig_source(rig, c.name, process) for c in rig.cameras]
+    return [rig_source(rig, c.name, process, priority) for c in rig.cameras]
 
 
 #: Seconds a renderer process may take to start (imports, building the rig) and per frame.
@@ -107,13 +115,19 @@ RENDERER_FRAME_S = 5.0
 #: Frame periods a source waits, once a frame is due, for its renderer before drawing the frame
 #: itself (``fallback``): at idle priority the renderer gets almost no time on a loaded machine.
 RENDERER_LATE_PERIODS = 1.0
-#: Niceness added to a renderer process where SCHED_IDLE is refused: it renders ahead in the
-#: time the tracker leaves idle.
+#: Niceness added to a renderer process at priority ``idle`` where SCHED_IDLE is refused: it
+#: renders ahead in the time the tracker leaves idle.
 RENDERER_NICE = 10
+#: Niceness added to a renderer process at priority ``camera`` (where the system allows it):
+#: a camera's frames come from its own hardware, whatever else the machine is doing.
+RENDERER_CAMERA_NICE = -5
+#: The renderer priorities (option ``priority``, config ``simulation.render_priority``).
+PRIORITIES = ("camera", "idle")
 
 
-def _renderer_main(camera: str, shm_name: str) -> int:
-    """The renderer process (``python -m mdcad.sensors.simulated --render CAMERA SHM``): reads
+def _renderer_main(camera: str, shm_name: str, priority: str = "camera") -> int:
+    """The renderer process (``python -m mdcad.sensors.simulated --render CAMERA SHM
+    [PRIORITY]``): reads
     the rig's parameters (a length-prefixed pickle) from stdin, builds the rig, answers
     ``ready``; then for each 8-byte capture time renders ``camera`` into the shared memory
     (depth float32, then labels uint8) and answers ``ok`` or ``error <message>``. End of
@@ -138,6 +152,8 @@ def _renderer_main(camera: str, shm_name: str) -> int:
 
     shm = None
     try:
+        if priority not in PRIORITIES:
+            raise ValueError(f"unknown renderer priority {priority!r} (known: {', '.join(PRIORITIES)})")
         (size,) = struct.unpack("<Q", stdin.read(8))
         rig = SimulatedRig(**pickle.loads(stdin.read(size)))
         cam = rig.camera(camera)
@@ -153,15 +169,11 @@ def _renderer_main(camera: str, shm_name: str) -> int:
         depth = np.ndarray((cam.height, cam.width), np.float32, buffer=shm.buf, offset=0)
         labels = np.ndarray((cam.height, cam.width), np.uint8, buffer=shm.buf, offset=4 * n)
         # started (imports, the rig: one-off work, at the daemon's priority, so that a loaded
-        # machine does not starve the start); the frames are rendered ahead of time, on cores
-        # nothing else wants: the tracker's first
-        try:
-            os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
-        except (AttributeError, OSError):
-            try:
-                os.nice(RENDERER_NICE)
-            except OSError:
-                pass
+        # machine does not starve the start); then the frames are rendered ahead of time, at
+        # ``camera`` priority above the daemon's (where the system allows: else at its own), as
+        # a camera's hardware makes them whatever else runs; at ``idle`` priority on cores
+        # nothing else wants (the daemon's source stands in for a late one)
+        _set_priority(priority)
         answer("ready")
         while True:
             raw = stdin.read(8)
@@ -192,10 +204,28 @@ def _renderer_main(camera: str, shm_name: str) -> int:
             shm.close()
 
 
+def _set_priority(priority: str) -> None:
+    """This process's scheduling for ``priority`` (see :data:`PRIORITIES`); a system that refuses
+    the change leaves the process as it is (``camera``: at the daemon's priority)."""
+    if priority == "camera":
+        try:
+            os.nice(RENDERER_CAMERA_NICE)
+        except OSError:
+            pass
+        return
+    try:
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+    except (AttributeError, OSError):
+        try:
+            os.nice(RENDERER_NICE)
+        except OSError:
+            pass
+
+
 class _Renderer:
     """A child process rendering one camera of a rig (see the module docstring)."""
 
-    def __init__(self, name: str, rig, camera: str):
+    def __init__(self, name: str, rig, camera: str, priority: str = "camera"):
         import pickle
         import struct
         import subprocess
@@ -216,7 +246,7 @@ class _Renderer:
         env.update({k: "1" for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")})
         try:
             self._proc = subprocess.Popen(
-                [sys.executable, "-m", "mdcad.sensors.simulated", "--render", camera, self._shm.name],
+                [sys.executable, "-m", "mdcad.sensors.simulated", "--render", camera, self._shm.name, priority],
                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
             )  # fmt: skip
             blob = pickle.dumps(params)
@@ -357,7 +387,10 @@ class SimulatedSource(Source):
         self._rig = options.get("rig")
         self._play = str(options.get("play", name))
         self._process = bool(options.get("process", False))
-        self._fallback = bool(options.get("fallback", True))
+        self._priority = str(options.get("priority", "camera"))
+        # a renderer at idle priority is stood in for when late; at camera priority it is not
+        # starved, and drawing its frames here would hold the interpreter the tracker needs
+        self._fallback = bool(options.get("fallback", self._priority == "idle"))
         self.rendered_here = 0  # frames drawn in this process because the renderer was late
         self._renderer: _Renderer | None = None
         self._next = 0
@@ -389,9 +422,12 @@ class SimulatedSource(Source):
             )
         if self.camera is None:
             self.camera = self._rig.camera(self._play)
+        if self._priority not in PRIORITIES:
+            raise SourceError(self.name, f"bad simulated-rig option: priority {self._priority!r} "
+                              f"(known: {', '.join(PRIORITIES)})")  # fmt: skip
         if self._process:
             if self._renderer is None:
-                self._renderer = _Renderer(self.name, self._rig, self._play)
+                self._renderer = _Renderer(self.name, self._rig, self._play, self._priority)
             if self._fallback:  # the fallback's one-off work (~57 MiB) at start, not when a frame is late
                 self._rig.prepare(self._play)
         else:
@@ -473,6 +509,6 @@ class SimulatedSource(Source):
 if __name__ == "__main__":
     import sys
 
-    if len(sys.argv) == 4 and sys.argv[1] == "--render":
-        sys.exit(_renderer_main(sys.argv[2], sys.argv[3]))
-    sys.exit("usage: python -m mdcad.sensors.simulated --render CAMERA SHARED_MEMORY")
+    if len(sys.argv) in (4, 5) and sys.argv[1] == "--render":
+        sys.exit(_renderer_main(*sys.argv[2:]))
+    sys.exit("usage: python -m mdcad.sensors.simulated --render CAMERA SHARED_MEMORY [PRIORITY]")

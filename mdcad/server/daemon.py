@@ -91,7 +91,7 @@ def build_pipeline(cfg: Config) -> PipelineParts:
             if exc.path is not None:
                 raise
             raise ConfigError(cfg.path, f"simulation.{exc.key}", exc.problem) from exc
-        cameras, sources = list(sim.cameras), rig_sources(sim, process=s.render_process)
+        cameras, sources = list(sim.cameras), rig_sources(sim, process=s.render_process, priority=s.render_priority)
         subject = sim.subject if s.use_subject else None
     else:
         from mdcad.formats.v1 import load_rig

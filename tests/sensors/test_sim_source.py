@@ -123,6 +123,39 @@ def test_bad_options_give_source_errors():
         s.read()
 
 
+def test_the_renderer_runs_at_a_camera_s_priority_or_at_idle_priority_as_asked():
+    """priority "camera" (the default): the renderer process runs RENDERER_CAMERA_NICE above its
+    parent where the system allows (root here; else at the parent's priority), and a late frame
+    is waited for, never drawn in this process; "idle": SCHED_IDLE with the in-process stand-in;
+    an unknown priority is a SourceError naming it."""
+    import os
+
+    from mdcad.sensors import simulated
+
+    rig = SimulatedRig(cameras=2, seed=7, motion="stand")
+    own = os.getpriority(os.PRIO_PROCESS, 0)
+    for priority in ("camera", "idle"):
+        opts = {} if priority == "camera" else {"priority": "idle"}
+        src = SimulatedSource("k0", rig.camera("k0"), rig=rig, process=True, **opts)
+        src.open()
+        try:
+            assert src.read(timeout=2.0) is not None
+            pid = src._renderer._proc.pid
+            if priority == "camera":
+                want = own + simulated.RENDERER_CAMERA_NICE if os.geteuid() == 0 else own
+                assert os.getpriority(os.PRIO_PROCESS, pid) == max(want, -20)
+                assert os.sched_getscheduler(pid) == os.SCHED_OTHER and not src._fallback
+            else:
+                assert os.sched_getscheduler(pid) in (os.SCHED_IDLE, os.SCHED_OTHER) and src._fallback
+                if os.sched_getscheduler(pid) == os.SCHED_OTHER:  # SCHED_IDLE refused: niced instead
+                    assert os.getpriority(os.PRIO_PROCESS, pid) >= own + simulated.RENDERER_NICE
+        finally:
+            src.close()
+    src = SimulatedSource("k0", rig.camera("k0"), rig=rig, process=True, priority="urgent")
+    with pytest.raises(SourceError, match="priority 'urgent'"):
+        src.open()
+
+
 def test_rendering_in_a_child_process_gives_the_same_frames_and_faults_cleanly():
     """process=True: the renderer process builds the same rig and renders identical frames;
     a renderer that dies is a SourceError (a camera fault), and reopening starts a new one."""
@@ -219,7 +252,7 @@ def test_closing_a_renderer_that_is_slow_to_exit_does_not_fail(monkeypatch):
 
 
 def test_a_late_renderer_is_stood_in_for_and_a_dead_one_is_a_fault():
-    """With fallback (the default), a frame the renderer has not drawn a frame period after it is
+    """With fallback (the default at idle priority), a frame the renderer has not drawn a frame period after it is
     due (here: the renderer is stopped by SIGSTOP, as a starved one on a loaded machine) is drawn
     in this process: frames keep their pacing and stamps, however long the renderer is silent;
     a renderer that ends is a camera fault as before."""
@@ -230,7 +263,7 @@ def test_a_late_renderer_is_stood_in_for_and_a_dead_one_is_a_fault():
     from mdcad.sensors import simulated
 
     rig = SimulatedRig(cameras=2, seed=5, motion="stand")
-    src = SimulatedSource("k0", rig.camera("k0"), rig=rig, process=True)
+    src = SimulatedSource("k0", rig.camera("k0"), rig=rig, process=True, priority="idle")
     src.open()
     try:
         assert src.read(timeout=1.0) is not None
@@ -259,7 +292,7 @@ def test_a_late_renderer_is_stood_in_for_and_a_dead_one_is_a_fault():
     # fallback's
     rig = SimulatedRig(cameras=2, seed=6, motion="stand")
     ref = SimulatedRig(cameras=2, seed=6, motion="stand")
-    src = SimulatedSource("k1", rig.camera("k1"), rig=rig, process=True)
+    src = SimulatedSource("k1", rig.camera("k1"), rig=rig, process=True, priority="idle")
     src.open()
     try:
         ahead = src._renderer._pending  # requested on open
