@@ -94,6 +94,9 @@ simulation:                # the simulated rig used when cameras: is empty
                            # (false: it estimates them, as with a real person and no subject.yaml)
   render_process: true     # render each simulated camera in a child process of its own, as a real
                            # camera's driver would deliver frames (false: in the daemon's threads)
+  render_priority: camera  # that process's priority: camera (5 nice levels above the daemon's where
+                           # allowed: a camera's hardware does not slow under load) or idle (in the
+                           # time the tracker leaves; when late, the frame is drawn in the daemon)
 
 # The grouping, fusion and tracker sections belong to those stages: every key is optional and
 # defaults to the stage's own default, shown here commented out (uncomment a line to change it).
@@ -181,6 +184,8 @@ tracker:                   # annealed partitioned particle filter (paper IV)
   # limb_margin: 0.25      # a limb is scored on the points this close (m) to its previous bones (0 = its reach)
   # velocity: 0.5          # fraction of particles moved by the recent velocity before the random walk
   #                        # (a constant-velocity hypothesis for fast motion; 0 = random walk alone)
+  # cloud_anchor: 0.1      # after a lost frame or a gap: this fraction of the torso's particles starts
+  #                        # where the cloud puts the pelvis (its median + the last offset; 0 = never)
   # lost_score: 0.45       # a frame is lost when fewer than this fraction of points is explained...
   # lost_frames: 3         # ...and that many lost frames in a row re-initialise the track
   # candidates: true       # at each (re-)initialisation fit every person-shaped cluster the fusion sent
@@ -202,7 +207,9 @@ tracker:                   # annealed partitioned particle filter (paper IV)
   #   ankle_height: 0.039  # ankle joint above the floor (fraction of height), for the initial pelvis height
   #   head_centre: 0.10    # head ball above the neck (fraction of height); it holds the head's points
   #   head_radius: 0.075   # head ball radius (fraction of height)
-  #   max_dt_scale: 4.0    # eq. (6) diffusion grows with the frames since the last, up to this factor
+  #   max_dt_scale: 4.0    # the longest gap (frames) the motion model bridges (velocity, diffusion)
+  #   gap_growth: 0.0      # after a gap of g frames eq. (6) diffuses min(g, max_dt_scale) ** this wider
+  #                        # (1: linear, 0.5: a random walk's spread, 0: the per-frame sigmas)
   #   max_speed: 4.0       # bound of the constant-velocity prediction (m/s)...
   #   max_angular_speed: 15.0  # ...and of its angles (rad/s)
   #   height_frames: 15    # frames over which the height of a subject without subject.yaml is estimated

@@ -44,8 +44,12 @@ class FilterConfig:
         initial pelvis height.
     head_centre, head_radius: the head ball (centre above the neck, radius; fractions of
         height) that holds the head's points in the base costs.
-    max_dt_scale: the eq. (6) diffusion grows with the time since the last frame up to this
-        factor (frames of ``rate_hz``).
+    max_dt_scale: the longest gap (frames of ``rate_hz``) the motion model bridges: the
+        constant-velocity prediction reaches this far, and after a longer gap it has no velocity.
+    gap_growth: the eq. (6) diffusion after a gap of ``g`` frames (skipped frames: a slower
+        tracker, a dropped group) is the per-frame one times ``min(g, max_dt_scale) **
+        gap_growth`` (1: linear in the gap; 0.5: a random walk's spread; 0: the per-frame one,
+        the prediction and the cloud anchor bridging the gap).
     max_speed, max_angular_speed: bounds of the constant-velocity prediction (m/s, rad/s).
     height_frames: frames over which the height of a subject without subject.yaml is estimated.
     min_limb_points: a tracked limb with fewer points near its previous bones keeps its estimate.
@@ -66,6 +70,7 @@ class FilterConfig:
     head_centre: float = 0.10
     head_radius: float = 0.075
     max_dt_scale: float = 4.0
+    gap_growth: float = 0.0
     max_speed: float = 4.0
     max_angular_speed: float = 15.0
     height_frames: int = 15
@@ -82,7 +87,8 @@ class FilterConfig:
             "midline_m": (self.midline_m >= 0.0, ">= 0"),
             "ankle_height": (0.0 <= self.ankle_height < 0.2, "in [0, 0.2)"),
             "head_centre": (self.head_centre >= 0.0, ">= 0"), "head_radius": (self.head_radius > 0.0, "> 0"),
-            "max_dt_scale": (self.max_dt_scale >= 1.0, ">= 1"), "max_speed": (self.max_speed > 0.0, "> 0"),
+            "max_dt_scale": (self.max_dt_scale >= 1.0, ">= 1"),
+            "gap_growth": (0.0 <= self.gap_growth <= 1.0, "in [0, 1]"), "max_speed": (self.max_speed > 0.0, "> 0"),
             "max_angular_speed": (self.max_angular_speed > 0.0, "> 0"),
             "height_frames": (self.height_frames >= 1, ">= 1"),
             "min_limb_points": (self.min_limb_points >= 1, ">= 1"),
@@ -349,6 +355,12 @@ class TrackerConfig:
     velocity: the fraction of each partition's particles moved by the smoothed velocity of
         the last estimates before the eq. (6) diffusion (a constant-velocity hypothesis beside
         the random walk's zero velocity; 0 = the random walk alone).
+    cloud_anchor: in a frame after a lost one or after a gap longer than ``filter.max_dt_scale``
+        frames, the fraction of the torso partition's particles whose horizontal position is
+        set, before the eq. (6) diffusion, to where the cloud puts the pelvis: the median of the
+        cloud's points plus the pelvis's offset from that median in the last explained frame (a
+        hypothesis from the data beside the motion model's: after a gap or a slow
+        initialisation the track catches up with the body instead of staying behind; 0 = never).
     lost_score: the frame is lost when fewer than this fraction of points is explained.
     lost_frames: that many consecutive low-score frames trigger re-initialisation.
     verify_frames: after an initialisation whose best fit facing the other way is nearly as
@@ -386,6 +398,7 @@ class TrackerConfig:
     torso_points: int = 500
     limb_margin: float = 0.25
     velocity: float = 0.5
+    cloud_anchor: float = 0.1
     lost_score: float = 0.45
     redetect_points: int = 30
     verify_frames: int = 30
@@ -419,6 +432,8 @@ class TrackerConfig:
             raise ValueError(f"tracker.layer_decay must be in (0, 1], got {self.layer_decay}")
         if not 0.0 <= self.velocity <= 1.0:
             raise ValueError(f"tracker.velocity must be in [0, 1], got {self.velocity}")
+        if not 0.0 <= self.cloud_anchor <= 1.0:
+            raise ValueError(f"tracker.cloud_anchor must be in [0, 1], got {self.cloud_anchor}")
         if self.alpha <= 0 or self.sigma <= 0:
             raise ValueError("tracker.alpha and tracker.sigma must be positive")
         merged = {k: list(v) for k, v in DEFAULT_SIGMAS.items()}

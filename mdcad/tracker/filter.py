@@ -446,10 +446,10 @@ class PartitionedFilter:
         """The motion model of a frame ``dt`` seconds after the last: eq. (6)'s sigmas are per
         camera frame; when frames were skipped (a slower tracker, a dropped group) the body
         moved further: the diffusion grows with the elapsed frames (up to
-        ``filter.max_dt_scale``)."""
+        ``filter.max_dt_scale``) to the power ``filter.gap_growth`` (0: not at all)."""
         cfg = self.config
-        self.dt_scale = (float(np.clip(dt * cfg.rate_hz, 1.0, cfg.filter.max_dt_scale))
-                         if np.isfinite(dt) else 1.0)  # fmt: skip
+        gap = float(np.clip(dt * cfg.rate_hz, 1.0, cfg.filter.max_dt_scale)) if np.isfinite(dt) else 1.0
+        self.dt_scale = gap ** cfg.filter.gap_growth
 
     def reset_motion(self) -> None:
         """Before a search: no velocity, no widened diffusion (the refinement passes of an
@@ -476,6 +476,17 @@ class PartitionedFilter:
             np.minimum(P, UPPER[dof], out=P)
             if name in CONSTRAIN:
                 CONSTRAIN[name](P)
+
+    def anchor(self, h: Hypothesis, xy: np.ndarray, frac: float) -> None:
+        """Set the horizontal root position of a random fraction ``frac`` of the torso's
+        particles to ``xy`` (where the cloud puts the pelvis), before eq. (6) diffuses them: a
+        hypothesis from the data beside the motion model's, which the annealing weighs like any
+        other (``tracker.cloud_anchor``)."""
+        P = h.particles["torso"]
+        pick = self.rng.random(len(P)) < frac
+        P[pick, 0:2] = xy
+        np.maximum(P, LOWER[:6], out=P)
+        np.minimum(P, UPPER[:6], out=P)
 
     def update_velocity(self, x: np.ndarray, before: np.ndarray, dt: float) -> None:
         """Smoothed DOF velocity (per second) from the estimates ``before`` and ``x`` ``dt``

@@ -51,6 +51,12 @@ __all__ = ["Tracker", "make_likelihood", "LIMBS"]
 
 log = logging.getLogger("mdcad.tracker")
 
+
+def _median_xy(pts: np.ndarray) -> np.ndarray:
+    """The horizontal median of a cloud's points: where the body is, robust to a limb
+    stretched out or a stray cluster of points."""
+    return np.median(pts[:, :2], axis=0).astype(np.float64)
+
 #: Fewer points than this in a frame while the body is still unknown: not tracked (lost).
 MIN_POINTS_UNKNOWN_BODY = 200
 
@@ -100,6 +106,7 @@ class Tracker:
         self._clouds: list = []  # this frame's clusters: (points, static, centroid); the first sent first
         self.follow_hint = None  # the centroid of the candidate taken this frame (fusion.follow)
         self.on_follow = None  # callable(centroid): the driver passes follow hints to the fusion
+        self._anchor: np.ndarray | None = None  # pelvis xy minus the cloud's median xy (cloud_anchor)
         self.candidate_switches = 0
         self.comparison_searches = 0  # initialisations run to compare clusters (_best_cloud)
 
@@ -229,6 +236,11 @@ class Tracker:
             frame = TrackFrame(pts, self.frames, cloud.t)
             before = frame.before = self.h.x.copy()
             filt.predict(self.h, dt)
+            # the track losing the body (the last frame lost) or a gap longer than the motion
+            # model bridges: some of the torso's particles start where the cloud puts the pelvis
+            behind = self.low > 0 or not dt * cfg.rate_hz <= cfg.filter.max_dt_scale
+            if cfg.cloud_anchor > 0 and self._anchor is not None and behind:
+                filt.anchor(self.h, _median_xy(pts) + self._anchor, cfg.cloud_anchor)
             filt.track(self.h, pts)
             # the heading race decides which heading this frame reports (only in the frames
             # after an initialisation, where one frame's delay would show the wrong heading)
@@ -238,6 +250,8 @@ class Tracker:
         explained = filt.explained(self.h)
         lost = explained < cfg.lost_score
         self.low = self.low + 1 if lost else 0
+        if not lost:
+            self._set_anchor(pts)
         self._unfinished = (frame, before, dt, explained)
         pose = self._output(cloud, pts, lost=lost, score=explained)
         self._count_filter(t_start, lik_before)
@@ -282,10 +296,18 @@ class Tracker:
             # the shared rule on the explained fractions (higher is better: their negatives)
             if keeps(-explained, -score):
                 self.low = 0 if score >= cfg.lost_score else self.low
+                if score >= cfg.lost_score:
+                    self._set_anchor(frame.points)
             else:
                 self.h, self.race.current = saved
         self._normal.fill()  # the next frame's diffusion noise
         self._count_filter(t_start, lik_before)
+
+    def _set_anchor(self, pts: np.ndarray) -> None:
+        """The pelvis's horizontal offset from the median of ``pts``, the frame its estimate
+        explains (``tracker.cloud_anchor``)."""
+        if self.h is not None and len(pts):
+            self._anchor = self.h.x[:2] - _median_xy(pts)
 
     # ------------------------------------------------------------------ which cluster
     def _thin(self, points, static, rng=None) -> tuple[np.ndarray, np.ndarray | None]:

@@ -111,14 +111,41 @@ def test_prediction_moves_that_fraction_of_particles_within_limits(fraction):
         TrackerConfig(velocity=1.5)
 
 
-def test_diffusion_grows_with_the_frames_skipped_up_to_its_bound():
-    """eq. (6)'s sigmas are per frame: a frame 2.5 frames after the last diffuses 2.5 times as
-    wide, a long gap filter.max_dt_scale times, a repeated time stamp once."""
-    f = make_filter()
+@pytest.mark.parametrize("growth", [1.0, 0.5, 0.0])
+def test_diffusion_after_a_gap_grows_as_configured_up_to_its_bound(growth):
+    """eq. (6)'s sigmas are per frame: after a gap of g frames they are scaled by
+    min(g, filter.max_dt_scale) ** filter.gap_growth (the default 0: not at all), a
+    repeated or unknown time stamp by 1."""
+    from dataclasses import replace
+
+    f = make_filter(filter=replace(FilterConfig(), gap_growth=growth))
     base = f.sigmas("torso").copy()
-    for dt, scale in ((2.5 / 30, 2.5), (10.0, FilterConfig().max_dt_scale), (0.0, 1.0), (np.nan, 1.0)):
+    top = FilterConfig().max_dt_scale
+    for dt, gap in ((2.5 / 30, 2.5), (10.0, top), (0.0, 1.0), (np.nan, 1.0)):
         f.begin_frame(dt)
-        np.testing.assert_allclose(f.sigmas("torso"), base * scale)
+        np.testing.assert_allclose(f.sigmas("torso"), base * gap**growth)
+    assert FilterConfig().gap_growth == 0.0
+    with pytest.raises(ValueError, match="gap_growth"):
+        FilterConfig(gap_growth=1.5)
+
+
+def test_anchor_moves_a_fraction_of_the_torso_particles_to_the_point_given():
+    """PartitionedFilter.anchor: about ``frac`` of the torso particles get the horizontal
+    position given (their other DOF and the limbs' particles untouched)."""
+    f = make_filter(particles=2000)
+    x = rest_pose((0.0, 0.0, STAND_Z))
+    rng = np.random.default_rng(4)
+    h = Hypothesis(x, {"torso": x[0:6] + rng.normal(0, 0.02, (2000, 6)), "rarm": np.tile(x[6:10], (2000, 1))})
+    before = {k: v.copy() for k, v in h.particles.items()}
+    f.anchor(h, np.array([0.7, -0.3]), 0.25)
+    P = h.particles["torso"]
+    moved = np.any(P[:, :2] != before["torso"][:, :2], axis=1)
+    assert moved.mean() == pytest.approx(0.25, abs=0.05)
+    assert np.allclose(P[moved, :2], [0.7, -0.3])
+    assert np.array_equal(P[:, 2:], before["torso"][:, 2:])
+    assert all(np.array_equal(h.particles[k], before[k]) for k in h.particles if k != "torso")
+    with pytest.raises(ValueError, match="tracker.cloud_anchor"):
+        TrackerConfig(cloud_anchor=-0.1)
 
 
 def test_other_parts_costs_are_the_minimum_over_the_other_parts_rows():

@@ -83,3 +83,44 @@ def test_a_limb_that_jumps_is_refound_by_finish_after_the_pose_is_out():
         tr.finish()  # nothing left to do
         assert tr.redetections == before + 1
         assert marker_error(tr.step(cloud(y, seq=5, t=5 / 30)), y).max() < 0.1
+
+
+def _track_then_jump(anchor: float):
+    """Track pose_a still for 6 frames, then a frame 0.5 s later (a gap of 15 frames, a slow
+    step or initialisation) with the body 0.6 m away: the estimates of the frames after it."""
+    tr = Tracker(cfg(cloud_anchor=anchor), CAMS, subject=DIMS)
+    x = pose_a()
+    for i in range(6):
+        tr.step(cloud(x, seq=i, t=i / 30))
+    inits = tr.initialisations
+    y = x.copy()
+    y[0] += 0.6
+    out = [tr.step(cloud(y, seq=6 + k, t=0.7 + k / 30)) for k in range(3)]
+    return tr, inits, y, out
+
+
+def test_after_a_gap_the_cloud_anchor_catches_up_with_the_body_without_a_search():
+    """tracker.cloud_anchor: after a gap longer than the motion model bridges, a tenth of the
+    torso's particles starts where the cloud puts the pelvis; the track follows the body at
+    once. Without it the same frames are lost (the random walk does not reach 0.6 m)."""
+    tr, inits, y, out = _track_then_jump(0.1)
+    assert not out[0].lost and tr.initialisations == inits
+    assert marker_error(out[-1], y).max() < 0.12
+    _, _, _, plain = _track_then_jump(0.0)
+    assert plain[0].lost
+
+
+def test_the_cloud_anchor_leaves_a_track_that_keeps_up_alone():
+    """While the track explains its frames at camera rate the anchor draws nothing: the run is
+    the same with it and without it, to the last bit."""
+    runs = []
+    for anchor in (0.1, 0.0):
+        tr = Tracker(cfg(cloud_anchor=anchor), CAMS, subject=DIMS)
+        x = pose_a()
+        poses = []
+        for i in range(8):
+            x = x.copy()
+            x[0] += 0.02
+            poses.append(tr.step(cloud(x, seq=i, t=i / 30)).dof)
+        runs.append(np.array(poses))
+    assert np.array_equal(runs[0], runs[1])
