@@ -15,8 +15,8 @@ average) scaled by the levels' relative work (particles x layers x points, on th
 plus a fixed part that no level removes: ``FIXED_FRACTION`` of the ceiling's time until frames
 at two levels have been measured, then fitted to the recent frames (a line through the levels'
 median work and time). When no level fits the budget (the fixed part alone is over it), the work
-is cut only while that buys time (to within ``LITTLE`` of the lowest level's time), and frames are
-skipped.
+is cut only while that buys time (to within ``LITTLE`` of the lowest level's time), never raised
+while frames are over the budget, and frames are skipped.
 Going down is immediate (the first frame over the
 budget), going up waits ``UP_FRAMES`` frames under the budget and goes one level at a time,
 so that the level does not flutter. Pure bookkeeping: no threads, no clock (the caller
@@ -221,9 +221,14 @@ class BudgetController:
                 best = min(fits)  # the most work that fits
                 self.reason = f"over budget: {1e3 * s:.1f} ms a frame, budget {1e3 * self.budget_s:.1f} ms"
             else:
-                # no level fits: less work is done only while it buys time (frames are skipped)
+                # no level fits: less work is done only while it buys time (frames are skipped),
+                # and never more work than now: a frame over the budget is no evidence that more
+                # work would be cheap (a loaded machine's scatter can make the fitted fixed part
+                # nearly all of a frame, every level as fast as the lowest; the work went back to
+                # the ceiling there, 2 poses/s)
                 floor = self.predict(len(self.levels) - 1)
                 best = min(i for i in range(len(self.levels)) if self.predict(i) <= (1 + LITTLE) * floor)
+                best = max(best, self.level)
                 self.reason = (f"no level fits ({1e3 * s:.1f} ms a frame, budget "
                                f"{1e3 * self.budget_s:.1f} ms): less work buys little")  # fmt: skip
             if best != self.level:

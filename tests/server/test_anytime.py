@@ -521,7 +521,13 @@ def test_when_no_level_fits_the_work_is_cut_only_while_it_buys_time():
     ctrl = BudgetController(CEILING, 1 / 30)
     done = _run(ctrl, cost, 40)
     assert ctrl.fixed == pytest.approx(0.8 / 0.9, abs=0.01)  # fitted from the frames of two levels
-    assert ctrl.level <= 1 and set(done[-20:]) == {ctrl.work}  # back to (nearly) the ceiling, and stays
+    # the first frame (90 ms) cut the work by the default fixed part's prediction; once the fit
+    # shows that less work buys little, the work is cut no further, and never raised again
+    # while every frame is over the budget (a frame over it is no evidence that more is cheap)
+    levels = [ctrl.levels.index(w) for w in done]
+    assert levels[0] == 0 and levels[1] > 0
+    assert all(b >= a for a, b in zip(levels[1:], levels[2:])), levels
+    assert set(done[-20:]) == {ctrl.work} and ctrl.level < len(ctrl.levels) - 1
     assert "buys little" in ctrl.status()["reason"]
 
 
