@@ -187,9 +187,11 @@ def measure(loops: int, seconds: float, budget_ms: float = 0.0, anytime: bool = 
     }
 
 
-def levels(seconds: float, which: str = "all") -> list[dict]:
-    """Track one simulated recording at each level of the budget's ladder (offline); per level:
-    its work, the tracker's time per frame and the marker error (``mdcad eval``'s table)."""
+def levels(seconds: float, which: str = "all", stride: int = 1, recording: Path | None = None) -> list[dict]:
+    """Track one simulated recording (or ``recording``, a recording directory with its
+    groundtruth.csv) at each level of the budget's ladder (offline), every ``stride``-th group;
+    per level: its work, the tracker's time per frame and the marker error (``mdcad eval``'s
+    table)."""
     from mdcad.config import default_config
     from mdcad.evaluation import evaluate
     from mdcad.formats.v1 import read_groundtruth
@@ -205,17 +207,19 @@ def levels(seconds: float, which: str = "all") -> list[dict]:
     chosen = range(len(steps)) if which == "all" else [int(x) for x in which.split(",")]
     out = []
     with tempfile.TemporaryDirectory() as tmp:
-        rec_dir = Path(tmp) / "rec"
-        simulate(rec_dir, cameras=2, motion=MOTION, seconds=seconds, seed=SEED)
+        rec_dir = Path(recording) if recording is not None else Path(tmp) / "rec"
+        if recording is None:
+            simulate(rec_dir, cameras=2, motion=MOTION, seconds=seconds, seed=SEED)
         gt = read_groundtruth(rec_dir / "groundtruth.csv")
         for i in chosen:
             rec = open_offline(rec_dir, None)
             tracker = AnytimeTracker(c, rec.cameras, subject=rec.subject)
             tracker.set_work(steps[i])
             times = StageTimes()
-            poses = [p.to_message() for _, p in iter_poses(rec, tracker, cfg.fusion, cfg.grouping, times)]
+            poses = [p.to_message() for _, p in iter_poses(rec, tracker, cfg.fusion, cfg.grouping, times,
+                                                           stride=stride)]  # fmt: skip
             avg = evaluate(gt, poses).table()["markers"]["Avg"]
-            out.append({"level": i, **steps[i].as_dict(), "track_ms": times.per_frame_ms()["track"],
+            out.append({"level": i, "stride": stride, **steps[i].as_dict(), "track_ms": times.per_frame_ms()["track"],
                         "mean_m": avg["mean"], "lt10_pct": avg["lt_0.10"], "ge20_pct": avg["ge_0.20"],
                         "frames": times.frames, "initialisations": tracker.initialisations})  # fmt: skip
             print(json.dumps(out[-1]), flush=True)
@@ -300,6 +304,9 @@ def main(argv=None) -> int:
     lv.add_argument("--seconds", type=float, default=10.0)
     lv.add_argument("--levels", default="all", help="comma-separated level numbers (default all)")
     lv.add_argument("--json", type=Path)
+    lv.add_argument("--stride", type=int, default=1, help="track every this many-th group (frames skipped)")
+    lv.add_argument("--recording", type=Path, help="a recording directory with groundtruth.csv (default: "
+                    "a procedural walk of --seconds)")
     st = sub.add_parser("storm", help="re-initialisations of the plain and the amortised tracker")
     st.add_argument("recording")
     st.add_argument("--cameras", help="comma-separated camera names (default all)")
@@ -322,7 +329,7 @@ def main(argv=None) -> int:
         print(f"# load average at the end {os.getloadavg()[0]:.2f}")
         return 0
     if a.cmd == "levels":
-        res = levels(a.seconds, a.levels)
+        res = levels(a.seconds, a.levels, a.stride, a.recording)
         top = res[0]["track_ms"] if res and res[0]["level"] == 0 else None
         print(f"# host: {socket.gethostname()}, {os.cpu_count()} cores, load average at the end "
               f"{os.getloadavg()[0]:.2f}")  # fmt: skip

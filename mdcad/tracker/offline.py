@@ -153,7 +153,7 @@ class StageTimes:
 
 def iter_poses(recording, tracker: Tracker, fusion_config: FusionConfig | None = None,
                grouping: GroupingConfig | None = None, times: StageTimes | None = None,
-               max_frames: int | None = None, overlap: bool = True,
+               max_frames: int | None = None, overlap: bool = True, stride: int = 1,
                ) -> Iterator[tuple[PointCloud, PoseEstimate]]:  # fmt: skip
     """Track an opened offline recording (``mdcad.sensors.recorded.open_offline``).
 
@@ -161,8 +161,12 @@ def iter_poses(recording, tracker: Tracker, fusion_config: FusionConfig | None =
     seconds (see :class:`StageTimes`). With ``overlap`` (the default) frames are grouped
     and fused on a thread of their own, a few clouds ahead, while the tracker steps: as
     in the daemon, fusion then costs no tracking time on a machine with a core to spare.
-    The clouds, and so the poses, are the same either way.
+    The clouds, and so the poses, are the same either way. ``stride`` k: only every k-th group is
+    fused and tracked (the frames a tracker slower than the cameras gets, as in ``mdcad run``
+    under load).
     """
+    if stride < 1:
+        raise ValueError(f"stride must be >= 1, got {stride}")
     times = times if times is not None else StageTimes()
     times.overlapped = bool(overlap)
     fusion = Fusion(recording.cameras, fusion_config or FusionConfig())
@@ -173,6 +177,8 @@ def iter_poses(recording, tracker: Tracker, fusion_config: FusionConfig | None =
 
     def fused() -> Iterator[PointCloud]:
         for i, group in enumerate(groups):
+            if i % stride:
+                continue
             hint = hints.take(i)
             if hint is not None:
                 fusion.follow(hint)

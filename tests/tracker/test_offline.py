@@ -76,6 +76,28 @@ def test_iter_poses_fusing_on_its_own_thread_gives_the_same_poses(sim_recording)
         assert s1 == s2 and n1 == n2 and np.array_equal(x1, x2, equal_nan=True)
 
 
+def test_iter_poses_with_a_stride_tracks_every_k_th_group(sim_recording):
+    """``stride`` k: the groups a tracker slower than the cameras gets; the clouds are those of
+    every k-th group (their seqs and points as with stride 1), and a stride below 1 is refused."""
+    import pytest
+
+    from mdcad.sensors.recorded import open_offline
+    from mdcad.tracker.config import TrackerConfig
+    from mdcad.tracker.offline import iter_poses
+    from mdcad.tracker.tracker import Tracker
+
+    def clouds(stride, frames):
+        rec = open_offline(sim_recording)
+        tracker = Tracker(TrackerConfig(particles=50, init_layers=2, device="numpy"), rec.cameras,
+                          subject=rec.subject)  # fmt: skip
+        return [(c.seq, len(c.points)) for c, _ in iter_poses(rec, tracker, max_frames=frames, stride=stride)]
+
+    every = clouds(1, 9)
+    assert clouds(3, 3) == every[::3]
+    with pytest.raises(ValueError, match="stride"):
+        clouds(0, 1)
+
+
 def test_offline_configs_take_the_file_then_the_flags():
     """Defaults without a config; the file's sections; particles / seed / device replaced only
     where given."""
