@@ -187,11 +187,12 @@ def measure(loops: int, seconds: float, budget_ms: float = 0.0, anytime: bool = 
     }
 
 
-def levels(seconds: float, which: str = "all", stride: int = 1, recording: Path | None = None) -> list[dict]:
+def levels(seconds: float, which: str = "all", stride: int = 1, recording: Path | None = None,
+           config: Path | None = None) -> list[dict]:
     """Track one simulated recording (or ``recording``, a recording directory with its
     groundtruth.csv) at each level of the budget's ladder (offline), every ``stride``-th group;
     per level: its work, the tracker's time per frame and the marker error (``mdcad eval``'s
-    table)."""
+    table); ``config``: an mdcad config file (its tracker, fusion and grouping sections)."""
     from mdcad.config import default_config
     from mdcad.evaluation import evaluate
     from mdcad.formats.v1 import read_groundtruth
@@ -201,7 +202,9 @@ def levels(seconds: float, which: str = "all", stride: int = 1, recording: Path 
     from mdcad.tracker.budget import Work, ladder
     from mdcad.tracker.offline import StageTimes, iter_poses
 
-    cfg = default_config()
+    from mdcad.config import load_config
+
+    cfg = load_config(config) if config is not None else default_config()
     c = cfg.tracker
     steps = ladder(Work(c.particles, c.layers, c.max_points), cfg.pipeline.min_particles)
     chosen = range(len(steps)) if which == "all" else [int(x) for x in which.split(",")]
@@ -304,6 +307,7 @@ def main(argv=None) -> int:
     lv.add_argument("--seconds", type=float, default=10.0)
     lv.add_argument("--levels", default="all", help="comma-separated level numbers (default all)")
     lv.add_argument("--json", type=Path)
+    lv.add_argument("--config", type=Path, help="an mdcad config file (e.g. a tracker key changed)")
     lv.add_argument("--stride", type=int, default=1, help="track every this many-th group (frames skipped)")
     lv.add_argument("--recording", type=Path, help="a recording directory with groundtruth.csv (default: "
                     "a procedural walk of --seconds)")
@@ -329,7 +333,7 @@ def main(argv=None) -> int:
         print(f"# load average at the end {os.getloadavg()[0]:.2f}")
         return 0
     if a.cmd == "levels":
-        res = levels(a.seconds, a.levels, a.stride, a.recording)
+        res = levels(a.seconds, a.levels, a.stride, a.recording, a.config)
         top = res[0]["track_ms"] if res and res[0]["level"] == 0 else None
         print(f"# host: {socket.gethostname()}, {os.cpu_count()} cores, load average at the end "
               f"{os.getloadavg()[0]:.2f}")  # fmt: skip
