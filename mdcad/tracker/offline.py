@@ -176,10 +176,12 @@ def iter_poses(recording, tracker: Tracker, fusion_config: FusionConfig | None =
     tracker.on_follow = hints.post
 
     def fused() -> Iterator[PointCloud]:
+        fused_n = 0  # the clouds fused, the index the tracker's steps count in (FollowHints)
         for i, group in enumerate(groups):
             if i % stride:
                 continue
-            hint = hints.take(i)
+            hint = hints.take(fused_n)
+            fused_n += 1
             if hint is not None:
                 fusion.follow(hint)
             t1 = time.perf_counter()

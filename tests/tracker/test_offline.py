@@ -92,8 +92,8 @@ def test_iter_poses_with_a_stride_tracks_every_k_th_group(sim_recording):
                           subject=rec.subject)  # fmt: skip
         return [(c.seq, len(c.points)) for c, _ in iter_poses(rec, tracker, max_frames=frames, stride=stride)]
 
-    every = clouds(1, 9)
-    assert clouds(3, 3) == every[::3]
+    every = clouds(1, 24)
+    assert clouds(3, 8) == every[::3]  # more frames than the follow hints' lag: no wait on them
     with pytest.raises(ValueError, match="stride"):
         clouds(0, 1)
 
