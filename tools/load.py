@@ -193,7 +193,7 @@ def levels(seconds: float, which: str = "all", stride: int = 1, recording: Path 
     groundtruth.csv) at each level of the budget's ladder (offline), every ``stride``-th group;
     per level: its work, the tracker's time per frame and the marker error (``mdcad eval``'s
     table); ``config``: an mdcad config file (its tracker, fusion and grouping sections)."""
-    from mdcad.config import default_config
+    from mdcad.config import default_config, load_config
     from mdcad.evaluation import evaluate
     from mdcad.formats.v1 import read_groundtruth
     from mdcad.sensors.recorded import open_offline
@@ -201,8 +201,6 @@ def levels(seconds: float, which: str = "all", stride: int = 1, recording: Path 
     from mdcad.tracker.anytime import AnytimeTracker
     from mdcad.tracker.budget import Work, ladder
     from mdcad.tracker.offline import StageTimes, iter_poses
-
-    from mdcad.config import load_config
 
     cfg = load_config(config) if config is not None else default_config()
     c = cfg.tracker
@@ -286,6 +284,8 @@ def row(r: dict) -> str:
 
 
 def main(argv=None) -> int:
+    from mdcad.sensors.simulated import PRIORITIES
+
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("run", help="one run beside busy loops")
@@ -296,7 +296,7 @@ def main(argv=None) -> int:
     r.add_argument("--min-particles", type=int, default=0, help="pipeline.min_particles (0: the config)")
     r.add_argument("--json", type=Path)
     r.add_argument("--log", type=Path, help="keep the daemon's log (INFO level) in this file")
-    r.add_argument("--render-priority", default="camera", choices=("camera", "idle"),
+    r.add_argument("--render-priority", default="camera", choices=PRIORITIES,
                    help="simulation.render_priority of the simulated cameras' renderers")
     t = sub.add_parser("table", help="accuracy as the budget shrinks")
     t.add_argument("--loops", type=int, default=2)

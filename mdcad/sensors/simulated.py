@@ -152,8 +152,6 @@ def _renderer_main(camera: str, shm_name: str, priority: str = "camera") -> int:
 
     shm = None
     try:
-        if priority not in PRIORITIES:
-            raise ValueError(f"unknown renderer priority {priority!r} (known: {', '.join(PRIORITIES)})")
         (size,) = struct.unpack("<Q", stdin.read(8))
         rig = SimulatedRig(**pickle.loads(stdin.read(size)))
         cam = rig.camera(camera)

@@ -484,9 +484,7 @@ class PartitionedFilter:
         other (``tracker.cloud_anchor``)."""
         P = h.particles["torso"]
         pick = self.rng.random(len(P)) < frac
-        P[pick, 0:2] = xy
-        np.maximum(P, LOWER[:6], out=P)
-        np.minimum(P, UPPER[:6], out=P)
+        P[pick, 0:2] = np.clip(xy, LOWER[0:2], UPPER[0:2])
 
     def update_velocity(self, x: np.ndarray, before: np.ndarray, dt: float) -> None:
         """Smoothed DOF velocity (per second) from the estimates ``before`` and ``x`` ``dt``

@@ -57,6 +57,7 @@ def _median_xy(pts: np.ndarray) -> np.ndarray:
     stretched out or a stray cluster of points."""
     return np.median(pts[:, :2], axis=0).astype(np.float64)
 
+
 #: Fewer points than this in a frame while the body is still unknown: not tracked (lost).
 MIN_POINTS_UNKNOWN_BODY = 200
 
@@ -106,7 +107,7 @@ class Tracker:
         self._clouds: list = []  # this frame's clusters: (points, static, centroid); the first sent first
         self.follow_hint = None  # the centroid of the candidate taken this frame (fusion.follow)
         self.on_follow = None  # callable(centroid): the driver passes follow hints to the fusion
-        self._anchor: np.ndarray | None = None  # pelvis xy minus the cloud's median xy (cloud_anchor)
+        self._anchor = None  # (pelvis xy, points) of the last explained frame (cloud_anchor)
         self.candidate_switches = 0
         self.comparison_searches = 0  # initialisations run to compare clusters (_best_cloud)
 
@@ -240,7 +241,8 @@ class Tracker:
             # model bridges: some of the torso's particles start where the cloud puts the pelvis
             behind = self.low > 0 or not dt * cfg.rate_hz <= cfg.filter.max_dt_scale
             if cfg.cloud_anchor > 0 and self._anchor is not None and behind:
-                filt.anchor(self.h, _median_xy(pts) + self._anchor, cfg.cloud_anchor)
+                xy, seen = self._anchor  # the pelvis's offset from its cloud's median, carried over
+                filt.anchor(self.h, _median_xy(pts) + (xy - _median_xy(seen)), cfg.cloud_anchor)
             filt.track(self.h, pts)
             # the heading race decides which heading this frame reports (only in the frames
             # after an initialisation, where one frame's delay would show the wrong heading)
@@ -304,10 +306,10 @@ class Tracker:
         self._count_filter(t_start, lik_before)
 
     def _set_anchor(self, pts: np.ndarray) -> None:
-        """The pelvis's horizontal offset from the median of ``pts``, the frame its estimate
-        explains (``tracker.cloud_anchor``)."""
+        """Keep the pelvis's horizontal position and ``pts``, the frame its estimate explains
+        (``tracker.cloud_anchor``; the median is taken only when the anchor is used)."""
         if self.h is not None and len(pts):
-            self._anchor = self.h.x[:2] - _median_xy(pts)
+            self._anchor = (self.h.x[:2].copy(), pts)
 
     # ------------------------------------------------------------------ which cluster
     def _thin(self, points, static, rng=None) -> tuple[np.ndarray, np.ndarray | None]:
