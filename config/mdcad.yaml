@@ -70,6 +70,9 @@ pipeline:                  # (frames waiting for fusion are bounded by grouping.
   min_particles: 100       # the fewest particles per partition the budget goes down to
   confirm_frames: 3        # after start or a lost pose, this many tracked poses in a row go out as lost
                            # (no positions) before one is published with positions
+  nice: -5                 # the daemon's nice value, set at start where the system allows it (root,
+                           # CAP_SYS_NICE, the unit's LimitNICE): a game's busy cores then preempt the
+                           # tracker less; never lowers a higher priority; null = as started
 
 rig: ""                    # rig.yaml with each camera's intrinsics and extrinsics (from `mdcad calibrate`);
                            # relative paths are relative to this file. Required when cameras are listed.

@@ -175,6 +175,7 @@ class PipelineConfig:
     budget_ms: float = 0.0  # time a frame may take (0 = one camera period at tracker.rate_hz)
     min_particles: int = 100  # the fewest particles per partition the budget goes down to
     confirm_frames: int = 3  # tracked poses in a row before one is published with positions
+    nice: int | None = -5  # the daemon's nice value, set at start where allowed (None = as started)
 
     def __post_init__(self):
         for k in ("track_queue", "publish_queue"):
@@ -193,6 +194,9 @@ class PipelineConfig:
             raise ValueError("pipeline.min_particles: must be >= 10")
         if self.confirm_frames < 0:
             raise ValueError("pipeline.confirm_frames: must be >= 0")
+        if self.nice is not None and (isinstance(self.nice, bool) or not isinstance(self.nice, int)
+                                      or not -20 <= self.nice <= 19):
+            raise ValueError("pipeline.nice: must be an integer -20..19 or null")
         if self.reconnect_max_s < self.reconnect_initial_s:
             raise ValueError("pipeline.reconnect_max_s: must be >= reconnect_initial_s")
 

@@ -87,8 +87,10 @@ def _env() -> dict:
 
 def measure(loops: int, seconds: float, budget_ms: float = 0.0, anytime: bool = True,
             particles: int = 0, min_particles: int = 0, keep_log: Path | None = None,
-            render_priority: str = "camera") -> dict:
-    """One run of `mdcad run` on the simulated rig beside ``loops`` busy loops; its figures."""
+            render_priority: str = "camera", nice: str = "") -> dict:
+    """One run of `mdcad run` on the simulated rig beside ``loops`` busy loops; its figures.
+
+    ``nice``: ``pipeline.nice`` of the daemon ("": the config's default; "null": as started)."""
     from mdcad.errors import MdcadError
     from mdcad.model.kinematics import MARKERS
     from mdcad.server.client import PoseClient, free_udp_port
@@ -97,7 +99,8 @@ def measure(loops: int, seconds: float, budget_ms: float = 0.0, anytime: bool = 
     tracker = f", particles: {particles}" if particles else ""
     floor = f", min_particles: {min_particles}" if min_particles else ""
     cfg_text = (f"simulation: {{cameras: 2, motion: {MOTION}, seed: {SEED}, render_priority: {render_priority}}}\n"
-                f"pipeline: {{anytime: {str(anytime).lower()}, budget_ms: {budget_ms}{floor}}}\n"
+                f"pipeline: {{anytime: {str(anytime).lower()}, budget_ms: {budget_ms}{floor}"
+                f"{f', nice: {nice}' if nice else ''}}}\n"
                 f"tracker: {{seed: 0{tracker}}}\n"
                 f"logging: {{level: {'info' if keep_log else 'warning'}}}\n")  # fmt: skip
     truth = SimulatedRig(cameras=2, motion=MOTION, seed=SEED)
@@ -165,7 +168,8 @@ def measure(loops: int, seconds: float, budget_ms: float = 0.0, anytime: bool = 
     work = status.get("work", {})
     return {
         "loops": loops, "seconds": seconds, "budget_ms": work.get("budget_ms", budget_ms),
-        "anytime": anytime, "render_priority": render_priority, "poses": len(msgs),
+        "anytime": anytime, "render_priority": render_priority,
+        "nice": status.get("nice"), "poses": len(msgs),
         "first_tracked_s": round(first - first_any, 1) if first is not None else None,
         "poses_per_s": round(rate, 2),
         "tracked_per_s": round(rate * len(tracked) / max(len(msgs), 1), 2),
@@ -298,6 +302,8 @@ def main(argv=None) -> int:
     r.add_argument("--log", type=Path, help="keep the daemon's log (INFO level) in this file")
     r.add_argument("--render-priority", default="camera", choices=PRIORITIES,
                    help="simulation.render_priority of the simulated cameras' renderers")
+    r.add_argument("--nice", default="", help="pipeline.nice of the daemon (an integer, or null: as started; "
+                   "default: the config's, -5 where the system allows it)")
     t = sub.add_parser("table", help="accuracy as the budget shrinks")
     t.add_argument("--loops", type=int, default=2)
     t.add_argument("--seconds", type=float, default=40.0)
@@ -349,7 +355,7 @@ def main(argv=None) -> int:
         return 0
     if a.cmd == "run":
         results = [measure(a.loops, a.seconds, a.budget_ms, not a.no_anytime, min_particles=a.min_particles,
-                           keep_log=a.log, render_priority=a.render_priority)]
+                           keep_log=a.log, render_priority=a.render_priority, nice=a.nice)]
     else:
         results = [measure(a.loops, a.seconds, float(x)) for x in a.budgets.split(",")]
     print(f"# host: {socket.gethostname()}, {os.cpu_count()} cores, load average at the end "
@@ -360,7 +366,8 @@ def main(argv=None) -> int:
     for res in results:
         print(json.dumps({k: res[k] for k in ("first_tracked_s", "t_increasing", "seq_increasing",
                                                 "lost_with_positions",
-                                                "tracked_per_s", "fps_status", "camera_fps")}))  # fmt: skip
+                                                "tracked_per_s", "fps_status", "camera_fps",
+                                                "nice")}))  # fmt: skip
     if a.json:
         a.json.write_text(json.dumps(results, indent=1) + "\n")
     return 0

@@ -39,6 +39,9 @@ def run(args) -> int:
     cfg = load_config(args.config)
     if not getattr(args, "verbose", 0) and not getattr(args, "quiet", False):
         logging.getLogger("mdcad").setLevel(cfg.logging.level.upper())
+    from mdcad.server.priority import apply_nice
+
+    apply_nice(cfg.pipeline.nice)  # before any thread or camera process: they inherit it
     vmc = None
     if getattr(args, "vmc", None):
         from mdcad.server.vmc import parse_destination

@@ -39,6 +39,7 @@ from mdcad.server import protocol as P
 from mdcad.server.notify import Notifier, watchdog_interval
 from mdcad.server.outputs import Outputs
 from mdcad.server.pipeline import Pipeline
+from mdcad.server.priority import current_nice
 from mdcad.server.server import PoseServer, ServerThread
 
 __all__ = ["Daemon", "build_pipeline", "PipelineParts"]
@@ -468,6 +469,7 @@ class Daemon:
                 out["transport"] = transport.status(now)
         out["state"] = self.state
         out["uptime_s"] = round(now - self.started_at, 1)
+        out["nice"] = current_nice()
         if (backend := self._likelihood()) is not None:
             out["likelihood"] = backend
         out.setdefault("fps", 0.0)
