@@ -151,7 +151,7 @@ class HeadingRace(Proposal):
         if race.frames >= race.min_frames and self.leads(race, main):
             # the rival leads: it becomes the reported track, the other the rival
             log.info("frame %d: the heading turned by %.0f degrees explains the clouds better; switching",
-                     frame.index, np.degrees(abs(rival.x[3] - main.x[3])))  # fmt: skip
+                     frame.index, np.degrees(abs(np.angle(np.exp(1j * (rival.x[3] - main.x[3]))))))  # fmt: skip
             race.rival, main = main, rival
             race.cost.reverse()
             if race.feet is not None:
