@@ -81,6 +81,14 @@ class Evaluation:
     t: np.ndarray
     errors: np.ndarray
 
+    def samples_csv(self) -> str:
+        """Each sample's errors as CSV: ``t,RW,LW,RA,LA`` (metres, 0.1 mm; empty = lost)."""
+        lines = ["t," + ",".join(MARKERS)]
+        for t, row in zip(self.t, self.errors, strict=True):
+            cells = ["" if math.isnan(e) else f"{e:.4f}" for e in row]
+            lines.append(f"{t:.6f}," + ",".join(cells))
+        return "\n".join(lines) + "\n"
+
     def table(self) -> dict:
         rows = {}
         for j, name in enumerate([*MARKERS, "Avg"]):

@@ -25,6 +25,7 @@ import numpy as np
 
 from mdeval.errors import EXIT_FAILED, EvalError
 from mdeval.split import Case
+from mdeval.views import CLASSES, class_figures, marker_views, read_samples, view_classes
 
 __all__ = ["run_cases", "summarise", "config_name"]
 
@@ -94,7 +95,11 @@ def track_case(case: Case, rec: Path, out: Path, cameras: int, subject: str, par
         "body": case.body,
     }
     if (run / "result.json").is_file():
-        return json.loads((run / "result.json").read_text())
+        cached = json.loads((run / "result.json").read_text())
+        if "views" not in cached and "error" not in cached and (run / "poses.jsonl").is_file():
+            cached.update(_score(run, rec, cameras))  # a run scored before the view split: scored again
+            (run / "result.json").write_text(json.dumps(cached, indent=1))
+        return cached
     cmd = _mdcad(
         "track", str(rec), "--out", str(run / "poses.jsonl"), "--seed", str(case.tracker_seed)
     )  # not --quiet: it would hide the summary line kept as track_line (no progress line off a terminal)
@@ -117,25 +122,38 @@ def track_case(case: Case, rec: Path, out: Path, cameras: int, subject: str, par
     if result["track_rc"] != 0:
         result["error"] = f"mdcad track exited {result['track_rc']}"
         return result
-    r = subprocess.run(
-        _mdcad("eval", str(rec), str(run / "poses.jsonl"), "--json", str(run / "eval.json")),
-        capture_output=True,
-        text=True,
-    )
-    if r.returncode != 0:
-        result["error"] = f"mdcad eval exited {r.returncode}: {r.stderr.strip()[-200:]}"
+    result.update(_score(run, rec, cameras))
+    if "error" in result:
         return result
-    table = json.loads((run / "eval.json").read_text())
-    avg = table["markers"]["Avg"]
-    result.update({"samples": table["samples"], "mean": avg["mean"], "mean_all": avg["mean_all"],
-                   "lt_0.10": avg["lt_0.10"], "ge_0.20": avg["ge_0.20"], "lost_pct": avg["lost_pct"],
-                   "markers": {k: v["mean"] for k, v in table["markers"].items() if k != "Avg"}})  # fmt: skip
     log = (run / "track.log").read_text()
     for line in log.splitlines():
         if line.startswith("frames "):
             result["track_line"] = line.strip()
     (run / "result.json").write_text(json.dumps(result, indent=1))
     return result
+
+
+def _score(run: Path, rec: Path, cameras: int) -> dict:
+    """``mdcad eval`` of a run's poses (the table and each sample's errors) and the figures per
+    view class (``mdeval/views.py``) over the cameras the run used."""
+    r = subprocess.run(
+        _mdcad("eval", str(rec), str(run / "poses.jsonl"), "--json", str(run / "eval.json"),
+               "--samples", str(run / "samples.csv")),
+        capture_output=True,
+        text=True,
+    )  # fmt: skip
+    if r.returncode != 0:
+        return {"error": f"mdcad eval exited {r.returncode}: {r.stderr.strip()[-200:]}"}
+    table = json.loads((run / "eval.json").read_text())
+    avg = table["markers"]["Avg"]
+    out = {"samples": table["samples"], "mean": avg["mean"], "mean_all": avg["mean_all"],
+           "lt_0.10": avg["lt_0.10"], "ge_0.20": avg["ge_0.20"], "lost_pct": avg["lost_pct"],
+           "markers": {k: v["mean"] for k, v in table["markers"].items() if k != "Avg"}}  # fmt: skip
+    _, errors = read_samples(run / "samples.csv")
+    _, seen = marker_views(rec, ["k0"] if cameras == 1 else None)
+    n = min(len(errors), len(seen))
+    out["views"] = class_figures(errors[:n], view_classes(seen[:n]))
+    return out
 
 
 def case_seconds(case: Case, seconds: float, circle_seconds: float) -> float:
@@ -209,6 +227,26 @@ def _pooled(rows: list[dict]) -> dict:
     }  # fmt: skip
 
 
+def _pooled_views(rows: list[dict]) -> dict:
+    """Per view class (``mdeval/views.py``), the class's samples of every run pooled."""
+    ok = [r for r in rows if "error" not in r and r.get("views")]
+    out = {}
+    for cls in CLASSES:
+        got = [r["views"][cls] for r in ok if r["views"][cls]["samples"]]
+        n = np.array([g["samples"] for g in got], dtype=float)
+        if not len(got):
+            out[cls] = {"samples": 0}
+            continue
+        posed = n * (1 - np.array([g["lost_pct"] for g in got]) / 100.0)
+        have = [i for i, g in enumerate(got) if g["mean"] is not None and posed[i] > 0]
+        w = sum(posed[i] for i in have)
+        mean = float(sum(got[i]["mean"] * posed[i] for i in have) / w) if have else None
+        out[cls] = {"samples": int(n.sum()), "mean": None if mean is None else round(mean, 4),
+                    **{k: round(float(np.sum(np.array([g[k] for g in got]) * n) / n.sum()), 2)
+                       for k in ("lt_0.10", "ge_0.20", "lost_pct")}}  # fmt: skip
+    return out
+
+
 def summarise(results: list[dict], meta: dict) -> dict:
     configs = sorted({r["config"] for r in results}, key=lambda c: (-int(c[1]), c))
     overall = {c: _pooled([r for r in results if r["config"] == c]) for c in configs}
@@ -220,10 +258,12 @@ def summarise(results: list[dict], meta: dict) -> dict:
     for r in results:
         by_tseed.setdefault(r["config"], {}).setdefault(str(r["tracker_seed"]), []).append(r)
     seeds = {c: {s: _pooled(v) for s, v in d.items()} for c, d in by_tseed.items()}
+    views = {c: _pooled_views([r for r in results if r["config"] == c]) for c in configs}
     return {
         "meta": meta,
         "configs": configs,
         "overall": overall,
+        "by_view": views,
         "by_motion": motions,
         "by_tracker_seed": seeds,
         "runs": results,
@@ -261,6 +301,26 @@ def summary_markdown(s: dict) -> str:
             f"{_fmt(o['lost_pct'], 1)} | {_fmt(o['mean_all'])} | {_fmt(o['run_mean_sd'])}; "
             f"{_fmt(o['run_mean_min'])}-{_fmt(o['run_mean_max'])} |"
         )
+    if any(d.get("all", {}).get("samples") is not None for d in s.get("by_view", {}).values()):
+        lines += [
+            "",
+            "## By what the rig saw (mdeval/views.py: the cameras a run used with all four markers in view, "
+            "occlusion not counted)",
+            "",
+            "| configuration | in view of | samples [%] | mean [m] | < 0.10 m [%] | >= 0.20 m [%] "
+            "| lost [%] |",
+            "| --- | --- | --- | --- | --- | --- | --- |",
+        ]
+        names = {"all": "every camera", "some": "some camera, not all", "partly": "some markers only",
+                 "none": "no camera"}  # fmt: skip
+        for c, d in s["by_view"].items():
+            total = sum(v.get("samples", 0) for v in d.values()) or 1
+            for cls, o in d.items():
+                if o.get("samples"):
+                    lines.append(
+                        f"| {c} | {names[cls]} | {100.0 * o['samples'] / total:.1f} | {_fmt(o['mean'])} | "
+                        f"{_fmt(o['lt_0.10'], 1)} | {_fmt(o['ge_0.20'], 1)} | {_fmt(o['lost_pct'], 1)} |"
+                    )
     if any(len(v) > 1 for v in s["by_tracker_seed"].values()):
         lines += [
             "",

@@ -100,7 +100,7 @@ def _plain(x):
 
 
 def read_groundtruth(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """mdeval's own reader of groundtruth.csv (for round-trip tests)."""
+    """mdeval's own reader of groundtruth.csv (round-trip tests, ``mdeval/views.py``)."""
     lines = [ln for ln in Path(path).read_text().splitlines() if ln.strip()]
     if lines[0].split(",") != GT_COLUMNS:
         raise EvalError(f"{path}: header is not {','.join(GT_COLUMNS)}")

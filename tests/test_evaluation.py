@@ -38,6 +38,23 @@ def test_table_counts_errors_lost_and_missing_samples():
     assert "RW" in format_table(tab)
 
 
+def test_samples_csv_gives_each_sample_and_leaves_lost_ones_empty():
+    t = np.arange(4) / 30
+    gt = GroundTruth(t=t, markers=np.zeros((4, 4, 3)))
+    m = np.zeros((4, 3))
+    m[:, 1] = [0.01, 0.02, 0.03, 0.25]
+    ev = evaluate(gt, [pose(t[0], m), pose(t[1], m, lost=True), pose(t[2], m)])  # sample 3: no pose
+    lines = ev.samples_csv().splitlines()
+    assert lines[0] == "t,RW,LW,RA,LA"
+    assert lines[1] == "0.000000,0.0100,0.0200,0.0300,0.2500"
+    assert lines[2] == "0.033333,,,,"
+    assert lines[4] == "0.100000,,,,"
+    back = np.genfromtxt(lines[1:], delimiter=",")
+    assert np.allclose(back[:, 0], t, atol=1e-6)
+    assert np.array_equal(np.isnan(back[:, 1:]), np.isnan(ev.errors))
+    assert np.allclose(back[[0, 2], 1:], ev.errors[[0, 2]], atol=5e-5)
+
+
 def test_pose_further_than_20ms_does_not_count():
     gt = GroundTruth(t=np.array([0.0]), markers=np.zeros((1, 4, 3)))
     ev = evaluate(gt, [pose(0.021, np.zeros((4, 3)))])

@@ -1,4 +1,5 @@
-"""``mdcad eval REC poses.jsonl [--json FILE] [--plot FILE.png] [--truth-at pose|sample]``: Table I."""
+"""``mdcad eval REC poses.jsonl [--json FILE] [--samples FILE.csv] [--plot FILE.png]
+[--truth-at pose|sample]``: Table I."""
 
 from __future__ import annotations
 
@@ -12,6 +13,8 @@ def add_arguments(p):
     p.add_argument("recording", help="recording with groundtruth.csv (v1 or ONI directory)")
     p.add_argument("poses", help="poses.jsonl written by 'mdcad track'")
     p.add_argument("--json", metavar="FILE", help="also write the table as JSON")
+    p.add_argument("--samples", metavar="FILE.csv",
+                   help="also write each ground-truth sample's marker errors (m; empty = lost)")
     p.add_argument("--plot", metavar="FILE.png", help="plot the error over time per marker (Fig. 12)")
     from mdcad.commands.args import number
 
@@ -28,7 +31,7 @@ def run(args) -> int:
     from mdcad.log import say
     from mdcad.outputs import OutputFile, write_text
 
-    for target in (args.json, args.plot):  # a bad output path is refused before any work
+    for target in (args.json, args.samples, args.plot):  # a bad output path is refused before any work
         if target:
             OutputFile(target)
     rec_path = Path(args.recording)
@@ -42,6 +45,8 @@ def run(args) -> int:
     say(format_table(table))
     if args.json:
         write_text(args.json, json.dumps(table, indent=2) + "\n")
+    if args.samples:
+        write_text(args.samples, ev.samples_csv())
     if args.plot:
         plot_errors(ev, args.plot, title=f"{rec_path.name}: marker error")
     return 0

@@ -352,6 +352,7 @@ def test_run_tracks_and_scores_a_case_end_to_end(mocap, tmp_path):
     s = json.loads((tmp_path / "o" / "summary.json").read_text())
     run = s["runs"][0]
     assert run["config"] == "c2_given" and run["samples"] == 31
+    assert sum(v["samples"] for v in run["views"].values()) == 31  # every sample in one view class
     assert (tmp_path / "o" / "summary.md").read_text().startswith("# mdeval dev part")
 
 
