@@ -175,6 +175,8 @@ class FusionConfig:
     person_cut_min_extent: float = 0.30  # such a cut-off person is at least this tall (m)
     attach_margin: float = 0.30  # non-person clusters within the person's box grown by this join it
     view_rescue: float = 0.30  # points outside a view within this of the person's box, joined to it, stay
+    view_follow_s: float = 0.5  # the rescue follows the person out of the common view: this long after a
+    #                             cloud, the readings outside within its box (grown by view_rescue) stay (0 = off)
     floor_fit: bool = True  # fit the floor plane to the cloud and crop floor_height above it, not above z = 0
     floor_fit_every: int = 15  # groups between two fits (the first group is fitted)
     floor_fit_band: float = 0.12  # the fit uses the points within this of the current floor plane
@@ -222,7 +224,8 @@ class FusionConfig:
         for key in ("voxel_size", "cluster_tolerance", "max_depth", "search_radius", "person_max_height",
                     "person_max_width", "background_margin", "background_k", "min_depth",
                     "person_min_height", "view_margin", "person_max_bottom", "attach_margin",
-                    "view_rescue", "person_cut_min_extent", "static_voxel", "static_after_s", "static_hold_s",
+                    "view_rescue", "view_follow_s", "person_cut_min_extent", "static_voxel", "static_after_s",
+                    "static_hold_s",
                     "floor_fit_band", "floor_fit_max_tilt_deg", "floor_fit_max_shift",
                     "static_person_max", "still_window_s", "still_max", "moving_min", "still_gap_s",
                     "cluster_above"):  # fmt: skip
@@ -235,6 +238,7 @@ class FusionConfig:
                 "view_margin",
                 "attach_margin",
                 "view_rescue",
+                "view_follow_s",
                 "person_cut_min_extent",
                 "static_after_s",
                 "static_hold_s",
@@ -324,6 +328,7 @@ class Fusion:
         for cam in cameras:
             self.set_camera(cam)
         self.previous: np.ndarray | None = None  # (3,) last person centroid
+        self._last_box: tuple[np.ndarray, np.ndarray, float] | None = None  # the last cloud's (lo, hi, t)
         self._follow: np.ndarray | None = None  # set by follow(): the cluster the tracker took instead
         self.groups = 0
         cfg = self.config
@@ -618,13 +623,18 @@ class Fusion:
             if self.static is not None:
                 self.static.update(points[~keep], t)
             points, cam_ids, pixels = points[keep], cam_ids[keep], pixels[keep]
-            if people and outside:
-                more = self._rescue(points, outside)
-                if more is not None:
-                    extra["rescued"] = int(len(more[0]))
-                    points = np.concatenate([points, more[0]])
-                    cam_ids = np.concatenate([cam_ids, more[1]])
-                    pixels = np.concatenate([pixels, more[2]])
+        if cfg.segment and outside and (len(points) or self._follows(t)):
+            more = self._rescue(points, outside, self._last_box if self._follows(t) else None)
+            if more is not None:
+                extra["rescued"] = int(len(more[0]))
+                if not len(points):
+                    extra["followed"] = True  # the person left the common view: one camera's points
+                points = np.concatenate([points, more[0]])
+                cam_ids = np.concatenate([cam_ids, more[1]])
+                pixels = np.concatenate([pixels, more[2]])
+        if cfg.segment and len(points) >= cfg.min_cluster_points:
+            cols = points.T
+            self._last_box = (cols.min(axis=1).astype(np.float64), cols.max(axis=1).astype(np.float64), t)
         clutter = None if self.static is None else self.static.lookup(points, t)
         # Ids index the contributing cameras; drop cameras left without a point after segmentation.
         present = np.unique(cam_ids)
@@ -770,10 +780,21 @@ class Fusion:
                 c.person = True
                 c.cut = True
 
-    def _rescue(self, person: np.ndarray, outside: list) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    def _follows(self, t: float) -> bool:
+        """Whether the last cloud is recent enough for the rescue to follow it (``view_follow_s``)."""
+        c = self.config
+        return c.view_follow_s > 0 and self._last_box is not None and 0 <= t - self._last_box[2] <= c.view_follow_s
+
+    def _rescue(self, person: np.ndarray, outside: list,
+                last: tuple | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:  # fmt: skip
         """The readings outside another camera's view that belong to the person: within
         ``view_rescue`` (horizontally; at any height) of the box of the person's points
         ``person`` and connected to them (Euclidean clusters of ``cluster_tolerance``).
+
+        ``last``: the last cloud's box ``(lo, hi, t)`` (``view_follow_s``), joined to the person's
+        box: someone walking out of the common view keeps the part of the body that only one
+        camera still sees. With no person's points (all of them left it), the largest cluster of
+        the readings within the last box (at least ``min_cluster_points``) is the person.
 
         The working-volume test removes the room, but also what of the person one camera
         sees and another cannot: the feet and head of someone near a camera, whose view cuts
@@ -784,8 +805,16 @@ class Fusion:
         """
         cfg = self.config
         m = cfg.view_rescue
-        cols = person.T.copy()  # reductions along the rows of an (n, 3) array are ~8x slower
-        lo, hi = cols.min(axis=1) - m, cols.max(axis=1) + m
+        if len(person):
+            cols = person.T.copy()  # reductions along the rows of an (n, 3) array are ~8x slower
+            lo, hi = cols.min(axis=1), cols.max(axis=1)
+            if last is not None:
+                lo, hi = np.minimum(lo, last[0]), np.maximum(hi, last[1])
+        elif last is not None:
+            lo, hi = last[0].copy(), last[1].copy()
+        else:
+            return None
+        lo, hi = lo - m, hi + m
         bottom = -1.0 if cfg.floor_height is None else cfg.floor_height
         top = hi[2] + 1.0 if cfg.ceiling is None else cfg.ceiling
         corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (bottom, top)])
@@ -821,8 +850,16 @@ class Fusion:
         if not got_p:
             return None
         cand = np.concatenate(got_p)
-        labels, _ = euclidean_clusters(np.concatenate([person, cand]), cfg.cluster_tolerance, 1)
-        joined = np.isin(labels[len(person):], np.unique(labels[: len(person)]))
+        if len(person):
+            labels, _ = euclidean_clusters(np.concatenate([person, cand]), cfg.cluster_tolerance, 1)
+            joined = np.isin(labels[len(person):], np.unique(labels[: len(person)]))
+        else:
+            labels, count = euclidean_clusters(cand, cfg.cluster_tolerance, 1)
+            sizes = np.bincount(labels, minlength=count)
+            big = int(np.argmax(sizes)) if len(sizes) else -1
+            if big < 0 or sizes[big] < cfg.min_cluster_points:
+                return None
+            joined = labels == big
         if not joined.any():
             return None
         return cand[joined], np.concatenate(got_i)[joined], np.concatenate(got_x)[joined]

@@ -560,6 +560,31 @@ def test_a_person_near_a_camera_keeps_what_only_the_other_camera_sees():
     assert np.all(np.isin(full.camera_ids, [0, 1]))
 
 
+def test_the_rescue_follows_a_person_out_of_the_common_view():
+    """Someone walking sideways out of cam0's view while cam1 still sees them whole: the working
+    volume (both views) holds nothing of them at the end; following the last cloud's box
+    (``view_follow_s``) keeps cam1's points of the person, and only them."""
+    cams = rig(2)
+    path = [(1.2 + 0.04 * i, 0.6 + 0.06 * i) for i in range(11)]  # to (1.6, 1.2): 50 deg off cam0's axis
+    last = {}
+    for follow in (0.0, 0.5):
+        fusion = Fusion(cams, FusionConfig(view_follow_s=follow))
+        for i, xy in enumerate(path):
+            rendered = {c.name: render(c, people=(xy,), table=False) for c in cams}
+            depths = {k: v[0] for k, v in rendered.items()}
+            labels = {k: v[1] for k, v in rendered.items()}
+            cloud = fusion.fuse(depths, t=i / 30, seq=i, return_pixels=True)
+            if i == 0:
+                assert len(cloud) > 300  # in both views at the start
+        last[follow] = (cloud, labels, depths)
+    off, (on, labels, depths) = last[0.0][0], last[0.5]
+    assert len(off) < 30  # without following: nothing (a few of cam0's edge pixels at most)
+    assert len(on) > 300 and on.extra.get("followed") and np.all(on.camera_ids == on.cameras.index("cam1"))
+    prec, _ = precision_recall(on, labels, depths, FusionConfig().stride)
+    assert prec >= 0.99
+    assert np.linalg.norm(np.median(on.points[:, :2], axis=0) - path[-1]) < 0.2
+
+
 def test_the_rescue_adds_nothing_when_every_camera_sees_the_person(scene2):
     cams, depths, _ = scene2
     on = Fusion(cams, FusionConfig()).fuse(depths)
