@@ -794,7 +794,9 @@ class Fusion:
         ``last``: the last cloud's box ``(lo, hi, t)`` (``view_follow_s``), joined to the person's
         box: someone walking out of the common view keeps the part of the body that only one
         camera still sees. With no person's points (all of them left it), the largest cluster of
-        the readings within the last box (at least ``min_cluster_points``) is the person.
+        the readings within the last box (at least ``min_cluster_points``, at most
+        ``person_max_width`` across horizontally) is the person; each such cloud renews the box,
+        and the width keeps a wall beside the exit from growing the box by ``view_rescue`` a frame.
 
         The working-volume test removes the room, but also what of the person one camera
         sees and another cannot: the feet and head of someone near a camera, whose view cuts
@@ -860,6 +862,9 @@ class Fusion:
             if big < 0 or sizes[big] < cfg.min_cluster_points:
                 return None
             joined = labels == big
+            span = np.ptp(cand[joined][:, :2], axis=0)
+            if float(np.hypot(*span)) > cfg.person_max_width:
+                return None  # wider than a person (a wall beside the exit): the follow ends here
         if not joined.any():
             return None
         return cand[joined], np.concatenate(got_i)[joined], np.concatenate(got_x)[joined]

@@ -585,6 +585,28 @@ def test_the_rescue_follows_a_person_out_of_the_common_view():
     assert np.linalg.norm(np.median(on.points[:, :2], axis=0) - path[-1]) < 0.2
 
 
+def test_the_follow_takes_no_wall_wider_than_a_person():
+    """With no person left in the common view the follow takes the largest cluster within the last
+    box; a wall there is no person once it is wider than ``person_max_width``, so the box, which each
+    followed cloud renews, cannot creep along a wall frame after frame."""
+    cams = rig(2)
+    fusion = Fusion(cams, FusionConfig())
+    outside = []
+    for i, c in enumerate(cams):
+        out: list = []
+        fusion.camera_points(c.name, render(c, people=(), table=False)[0], out)
+        if out:
+            outside.append((i, *out[0]))
+    none = np.zeros((0, 3), np.float32)
+
+    def box(half_y):  # a box against the wall at x = ROOM, behind cam0: only cam1 sees it
+        return np.array([ROOM - 0.3, -half_y, 0.1]), np.array([ROOM, half_y, 1.9]), 0.0
+
+    narrow = fusion._rescue(none, outside, box(0.5))  # a wall piece 1.6 m across: taken (a limit)
+    assert narrow is not None and np.ptp(narrow[0][:, 1]) < 1.7
+    assert fusion._rescue(none, outside, box(1.0)) is None  # 2.6 m across: not a person
+
+
 def test_the_rescue_adds_nothing_when_every_camera_sees_the_person(scene2):
     cams, depths, _ = scene2
     on = Fusion(cams, FusionConfig()).fuse(depths)
