@@ -62,8 +62,8 @@ def compare_likelihoods(
     except CLError as exc:
         return {"error": f"no OpenCL likelihood to compare: {exc}"}
     ref = NumpyLikelihood(tracker.shape, params)
-    cl.set_points(cap.points)
-    ref.set_points(cap.points)
+    cl.set_points(cap.points, cap.clutter_cost)
+    ref.set_points(cap.points, cap.clutter_cost)
     ctx_cl = [cl.prepare(p.index, p.base) for p in cap.prepared]
     ctx_np = [ref.prepare(p.index, p.base) for p in cap.prepared]
     n_points = len(cap.points)

@@ -26,9 +26,9 @@ class CountingLikelihood:
     def __getattr__(self, name):
         return getattr(self.inner, name)
 
-    def set_points(self, points: np.ndarray) -> None:
+    def set_points(self, points: np.ndarray, clutter_cost: np.ndarray | None = None) -> None:
         self._n = int(len(points))
-        self.inner.set_points(points)
+        self.inner.set_points(points, clutter_cost)
 
     def prepare(self, index=None, base_cost=None):
         ctx = self.inner.prepare(index, base_cost)
@@ -84,14 +84,16 @@ class CapturingLikelihood(CountingLikelihood):
         super().__init__(inner)
         self.armed = False
         self.points: np.ndarray | None = None
+        self.clutter_cost: np.ndarray | None = None  # the frame's per-point floors (the clutter term)
         self.prepared: list[_Prepared] = []
         self.calls_seen: list[_Call] = []
         self._ctx_ids: dict[int, int] = {}
 
-    def set_points(self, points: np.ndarray) -> None:
+    def set_points(self, points: np.ndarray, clutter_cost: np.ndarray | None = None) -> None:
         if self.armed:
             self.points = np.array(points, dtype=np.float32, copy=True)
-        super().set_points(points)
+            self.clutter_cost = None if clutter_cost is None else np.array(clutter_cost, np.float32, copy=True)
+        super().set_points(points, clutter_cost)
 
     def prepare(self, index=None, base_cost=None):
         ctx = super().prepare(index, base_cost)

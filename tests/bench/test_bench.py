@@ -108,6 +108,26 @@ def test_counting_likelihood_counts_particles_points_parts_and_passes_results_th
     assert c.calls == 2 and c.evaluations == 16 * 60 * 2 + 16 * len(idx) * 1
 
 
+def test_the_proxies_pass_the_clutter_floors_on(problem):
+    """The tracker hands a frame's floors (the clutter term) with its points; the proxies score
+    with them and the capture keeps them for the replay."""
+    shape, cloud, w2p = problem
+    floor = np.where(np.arange(len(cloud)) % 2 == 0, 0.1, 1.0).astype(np.float32)
+    ref = NumpyLikelihood(shape, LikelihoodParams())
+    ref.set_points(cloud, floor)
+    want = ref.evaluate(ref.prepare(), w2p[:, [1, 2]], (1, 2))
+    plain = NumpyLikelihood(shape, LikelihoodParams())
+    plain.set_points(cloud)
+    assert not np.allclose(plain.evaluate(plain.prepare(), w2p[:, [1, 2]], (1, 2)), want)  # floors matter
+    for proxy in (CountingLikelihood, CapturingLikelihood):
+        c = proxy(NumpyLikelihood(shape, LikelihoodParams()))
+        if proxy is CapturingLikelihood:
+            c.armed = True
+        c.set_points(cloud, floor)
+        np.testing.assert_array_equal(c.evaluate(c.prepare(), w2p[:, [1, 2]], (1, 2)), want)
+    np.testing.assert_array_equal(c.clutter_cost, floor)
+
+
 def test_capturing_likelihood_records_only_while_armed_and_replays_the_same_work(problem):
     shape, cloud, w2p = problem
     cap = CapturingLikelihood(NumpyLikelihood(shape, LikelihoodParams()))
