@@ -92,7 +92,7 @@ class CapturingLikelihood(CountingLikelihood):
     def set_points(self, points: np.ndarray, clutter_cost: np.ndarray | None = None) -> None:
         if self.armed:
             self.points = np.array(points, dtype=np.float32, copy=True)
-            self.clutter_cost = None if clutter_cost is None else np.array(clutter_cost, np.float32, copy=True)
+            self.clutter_cost = None if clutter_cost is None else np.array(clutter_cost, np.float32)
         super().set_points(points, clutter_cost)
 
     def prepare(self, index=None, base_cost=None):
