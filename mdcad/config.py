@@ -194,8 +194,7 @@ class PipelineConfig:
             raise ValueError("pipeline.min_particles: must be >= 10")
         if self.confirm_frames < 0:
             raise ValueError("pipeline.confirm_frames: must be >= 0")
-        if self.nice is not None and (isinstance(self.nice, bool) or not isinstance(self.nice, int)
-                                      or not -20 <= self.nice <= 19):
+        if self.nice is not None and not -20 <= self.nice <= 19:  # the type: checked by the loader
             raise ValueError("pipeline.nice: must be an integer -20..19 or null")
         if self.reconnect_max_s < self.reconnect_initial_s:
             raise ValueError("pipeline.reconnect_max_s: must be >= reconnect_initial_s")

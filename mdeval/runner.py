@@ -204,23 +204,30 @@ def run_cases(
     return results
 
 
+def _pool(items: list[dict]) -> dict:
+    """Sample-weighted figures of ``items`` (each with ``samples``, ``mean``, ``lt_0.10``,
+    ``ge_0.20``, ``lost_pct``): the mean weighted by the samples with a pose, the shares by all."""
+    n = np.array([g["samples"] for g in items], dtype=float)
+    valid = n * (1 - np.array([g["lost_pct"] for g in items]) / 100.0)
+    means = np.array([g["mean"] if g["mean"] is not None else np.nan for g in items])
+    have = np.isfinite(means) & (valid > 0)
+    mean = float(np.sum(means[have] * valid[have]) / np.sum(valid[have])) if have.any() else None
+    return {"samples": int(n.sum()), "mean": None if mean is None else round(mean, 4),
+            **{k: round(float(np.sum(np.array([g[k] for g in items]) * n) / n.sum()), 2)
+               for k in ("lt_0.10", "ge_0.20", "lost_pct")}}  # fmt: skip
+
+
 def _pooled(rows: list[dict]) -> dict:
     """Sample-weighted figures over runs (the whole set as one recording)."""
     ok = [r for r in rows if "error" not in r and r.get("samples")]
     if not ok:
         return {"runs": 0, "failed": len(rows)}
     n = np.array([r["samples"] for r in ok], dtype=float)
-    valid = n * (1 - np.array([r["lost_pct"] for r in ok]) / 100.0)
     means = np.array([r["mean"] if r["mean"] is not None else np.nan for r in ok])
-    have = np.isfinite(means) & (valid > 0)
-    mean = float(np.sum(means[have] * valid[have]) / np.sum(valid[have])) if have.any() else None
+    have = np.isfinite(means)
     return {
-        "runs": len(ok), "failed": len(rows) - len(ok), "samples": int(n.sum()),
-        "mean": None if mean is None else round(mean, 4),
+        "runs": len(ok), "failed": len(rows) - len(ok), **_pool(ok),
         "mean_all": round(float(np.sum(np.array([r["mean_all"] for r in ok]) * n) / n.sum()), 4),
-        "lt_0.10": round(float(np.sum(np.array([r["lt_0.10"] for r in ok]) * n) / n.sum()), 2),
-        "ge_0.20": round(float(np.sum(np.array([r["ge_0.20"] for r in ok]) * n) / n.sum()), 2),
-        "lost_pct": round(float(np.sum(np.array([r["lost_pct"] for r in ok]) * n) / n.sum()), 2),
         "run_mean_sd": round(float(np.nanstd(means)), 4) if len(ok) > 1 else 0.0,
         "run_mean_min": round(float(np.nanmin(means)), 4) if have.any() else None,
         "run_mean_max": round(float(np.nanmax(means)), 4) if have.any() else None,
@@ -233,17 +240,7 @@ def _pooled_views(rows: list[dict]) -> dict:
     out = {}
     for cls in CLASSES:
         got = [r["views"][cls] for r in ok if r["views"][cls]["samples"]]
-        n = np.array([g["samples"] for g in got], dtype=float)
-        if not len(got):
-            out[cls] = {"samples": 0}
-            continue
-        posed = n * (1 - np.array([g["lost_pct"] for g in got]) / 100.0)
-        have = [i for i, g in enumerate(got) if g["mean"] is not None and posed[i] > 0]
-        w = sum(posed[i] for i in have)
-        mean = float(sum(got[i]["mean"] * posed[i] for i in have) / w) if have else None
-        out[cls] = {"samples": int(n.sum()), "mean": None if mean is None else round(mean, 4),
-                    **{k: round(float(np.sum(np.array([g[k] for g in got]) * n) / n.sum()), 2)
-                       for k in ("lt_0.10", "ge_0.20", "lost_pct")}}  # fmt: skip
+        out[cls] = _pool(got) if got else {"samples": 0}
     return out
 
 

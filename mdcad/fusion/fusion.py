@@ -623,8 +623,9 @@ class Fusion:
             if self.static is not None:
                 self.static.update(points[~keep], t)
             points, cam_ids, pixels = points[keep], cam_ids[keep], pixels[keep]
-        if cfg.segment and outside and (len(points) or self._follows(t)):
-            more = self._rescue(points, outside, self._last_box if self._follows(t) else None)
+        last = self._last_box if self._follows(t) else None
+        if cfg.segment and outside and (len(points) or last is not None):
+            more = self._rescue(points, outside, last)
             if more is not None:
                 extra["rescued"] = int(len(more[0]))
                 if not len(points):
@@ -632,7 +633,7 @@ class Fusion:
                 points = np.concatenate([points, more[0]])
                 cam_ids = np.concatenate([cam_ids, more[1]])
                 pixels = np.concatenate([pixels, more[2]])
-        if cfg.segment and len(points) >= cfg.min_cluster_points:
+        if cfg.segment and cfg.view_follow_s > 0 and len(points) >= cfg.min_cluster_points:
             cols = points.T
             self._last_box = (cols.min(axis=1).astype(np.float64), cols.max(axis=1).astype(np.float64), t)
         clutter = None if self.static is None else self.static.lookup(points, t)
