@@ -176,7 +176,7 @@ class FusionConfig:
     attach_margin: float = 0.30  # non-person clusters within the person's box grown by this join it
     view_rescue: float = 0.30  # points outside a view within this of the person's box, joined to it, stay
     view_follow_s: float = 0.5  # the rescue follows the person out of the common view: this long after a
-    #                             cloud, the readings outside within its box (grown by view_rescue) stay (0 = off)
+    #                             cloud, the readings outside within its box (grown by view_rescue) stay
     floor_fit: bool = True  # fit the floor plane to the cloud and crop floor_height above it, not above z = 0
     floor_fit_every: int = 15  # groups between two fits (the first group is fitted)
     floor_fit_band: float = 0.12  # the fit uses the points within this of the current floor plane
