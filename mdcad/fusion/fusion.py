@@ -53,10 +53,9 @@ __all__ = ["FusionConfig", "Fusion", "intrinsics_from_zpd", "camera_from_zpd", "
 log = logging.getLogger("mdcad.fusion")
 
 #: ``fusion.still_release``: a cluster that moved (more than ``still_max``) in at most this
-#: share of the groups since it was taken is still; the groups are counted once the map has had
-#: ``static_after_s`` and this long (s) to settle.
+#: share of the groups since it was taken is still (the groups are counted once the map has had
+#: ``still_after_s`` + ``still_settle_s`` to settle).
 STILL_MOVED_SHARE = 0.2
-STILL_SETTLE_S = 0.5
 
 
 @dataclass
@@ -189,7 +188,7 @@ class FusionConfig:
     # a person-shaped cluster with this fraction of static points is not a person (1 = off)
     static_person_max: float = 0.8
     # a person moves, a shelf does not: the cluster sent first that has not moved since it was
-    # taken (its moving share, the points in voxels not steadily occupied for static_after_s,
+    # taken (its moving share, the points in voxels not steadily occupied for still_after_s,
     # at most still_max over still_window_s) is let go for a person-shaped cluster that moves
     # (a moving share of at least moving_min) and becomes static scene (False: off)
     still_release: bool = True
@@ -197,6 +196,8 @@ class FusionConfig:
     still_max: float = 0.06
     moving_min: float = 0.5
     still_gap_s: float = 1.0  # a voxel unseen this long (a passer-by hid it) is new when seen again
+    still_after_s: float = 1.0  # a voxel occupied this long (with gaps of at most still_gap_s) is settled
+    still_settle_s: float = 0.5  # the groups are watched once the map has had still_after_s + this to settle
 
     @property
     def stride(self) -> int:
@@ -228,7 +229,7 @@ class FusionConfig:
                     "static_hold_s",
                     "floor_fit_band", "floor_fit_max_tilt_deg", "floor_fit_max_shift",
                     "static_person_max", "still_window_s", "still_max", "moving_min", "still_gap_s",
-                    "cluster_above"):  # fmt: skip
+                    "still_after_s", "still_settle_s", "cluster_above"):  # fmt: skip
             v = getattr(self, key)
             positive = key not in (
                 "min_depth",
@@ -247,6 +248,8 @@ class FusionConfig:
                 "still_window_s",
                 "still_max",
                 "still_gap_s",
+                "still_after_s",
+                "still_settle_s",
                 "cluster_above",
             )
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0 \
@@ -341,7 +344,7 @@ class Fusion:
         self.static = StaticMap(cfg.static_voxel, cfg.static_after_s, hold_s=cfg.static_hold_s) \
             if cfg.static_map and cfg.segment else None  # fmt: skip
         # the person-shaped clusters' voxels, person or not: which of them stay put (still_release)
-        self.still = StaticMap(cfg.static_voxel, cfg.static_after_s, gap_s=cfg.still_gap_s, hold_s=0.0) \
+        self.still = StaticMap(cfg.static_voxel, cfg.still_after_s, gap_s=cfg.still_gap_s, hold_s=0.0) \
             if cfg.still_release and self.static is not None else None  # fmt: skip
         self._watched: _Watched | None = None
         self._still_start: float | None = None
@@ -660,9 +663,9 @@ class Fusion:
         """``fusion.still_release``: a person moves, a shelf or a chair does not. Each group the
         points of the person-shaped clusters teach ``self.still`` which voxels stay occupied;
         a cluster's moving share is the part of its points in voxels not steadily occupied for
-        ``static_after_s``. When the cluster sent first has moved (more than ``still_max``) in
+        ``still_after_s``. When the cluster sent first has moved (more than ``still_max``) in
         at most ``STILL_MOVED_SHARE`` of the groups since it was taken (counted once the map
-        has had ``static_after_s`` + ``STILL_SETTLE_S`` to settle, over at least
+        has had ``still_after_s`` + ``still_settle_s`` to settle, over at least
         ``still_window_s``), and another person-shaped cluster moves (``moving_min``), the first
         is let go: its voxels become static scene (so it is no longer person-shaped,
         ``static_person_max``) and the moving cluster is sent first. Returns the people, first
@@ -689,7 +692,7 @@ class Fusion:
             self._watched = _Watched(t, first.centroid.copy())  # a new cluster sent first
             return people
         w.centroid = first.centroid.copy()
-        begin = max(w.since, self._still_start + cfg.static_after_s + STILL_SETTLE_S)
+        begin = max(w.since, self._still_start + cfg.still_after_s + cfg.still_settle_s)
         if t < begin:
             return people
         w.groups += 1
