@@ -198,6 +198,7 @@ class FusionConfig:
     still_gap_s: float = 1.0  # a voxel unseen this long (a passer-by hid it) is new when seen again
     still_after_s: float = 1.0  # a voxel occupied this long (with gaps of at most still_gap_s) is settled
     still_settle_s: float = 0.5  # the groups are watched once the map has had still_after_s + this to settle
+    still_grow: int = 0  # a cluster let go marks its voxels static and those this many voxels round them
 
     @property
     def stride(self) -> int:
@@ -215,9 +216,9 @@ class FusionConfig:
         if self.method not in ("stride", "voxel"):
             bad("method", f"must be 'stride' or 'voxel', got {self.method!r}")
         for key in ("factor", "voxel_stride", "background_frames", "min_cluster_points", "max_people",
-                    "min_views", "floor_fit_every", "candidates"):  # fmt: skip
+                    "min_views", "floor_fit_every", "candidates", "still_grow"):  # fmt: skip
             v = getattr(self, key)
-            low = 0 if key in ("background_frames", "min_views", "candidates") else 1
+            low = 0 if key in ("background_frames", "min_views", "candidates", "still_grow") else 1
             if isinstance(v, bool) or not isinstance(v, int) or v < low:
                 bad(key, f"must be an integer >= {low}, got {v!r}")
         if math.isqrt(self.factor) ** 2 != self.factor:
@@ -705,7 +706,7 @@ class Fusion:
         if not movers:
             return people
         other = max(movers, key=lambda c: c.size)
-        self.static.mark(points[labels == first.label], t)
+        self.static.mark(points[labels == first.label], t, grow=cfg.still_grow)
         first.person = False
         log.info("let go of a still cluster at (%.2f, %.2f) (moved in %d of %d groups over %.1f s) for one "
                  "that moves at (%.2f, %.2f)", first.centroid[0], first.centroid[1], w.moved, w.groups,

@@ -58,11 +58,17 @@ class StaticMap:
         steady = t - self.first[c] >= self.after_s
         self.static_until[c[steady]] = t + self.hold_s
 
-    def mark(self, points: np.ndarray, t: float) -> None:
+    def mark(self, points: np.ndarray, t: float, grow: int = 0) -> None:
         """Mark the voxels of ``points`` ``(n, 3)`` static from ``t`` for ``hold_s`` (a cluster
-        found to be scene, not the person: ``fusion.still_release``)."""
-        if len(points):
-            self.static_until[self._cells(points)] = t + self.hold_s
+        found to be scene, not the person: ``fusion.still_release``), and with ``grow`` = k the
+        voxels up to k cells from them in each axis (the depth noise of a later frame puts the
+        same surface's points into the neighbouring voxels)."""
+        if not len(points):
+            return
+        pts = np.asarray(points, dtype=np.float64)[:, :3]
+        r = range(-int(grow), int(grow) + 1)
+        for off in ([i, j, k] for i in r for j in r for k in r):
+            self.static_until[self._cells(pts + self.voxel * np.asarray(off, dtype=np.float64))] = t + self.hold_s
 
     def lookup(self, points: np.ndarray, t: float) -> np.ndarray:
         """``(n,)`` bool: which of the person's points ``(n, 3)`` lie in a static voxel at ``t``."""
