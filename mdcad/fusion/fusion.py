@@ -249,7 +249,6 @@ class FusionConfig:
                 "still_window_s",
                 "still_max",
                 "still_gap_s",
-                "still_after_s",
                 "still_settle_s",
                 "cluster_above",
             )

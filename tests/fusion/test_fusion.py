@@ -696,8 +696,27 @@ def test_a_still_cluster_is_kept_with_nobody_moving_and_a_moving_one_is_never_le
     assert walker.released == 0 and np.all(np.abs(ys - 0.9) < 0.15)
 
 
+def test_a_cluster_let_go_marks_the_voxels_round_it_with_still_grow():
+    """StaticMap.mark(grow=k): the voxels of the points and those up to k cells round them are
+    static (a later frame's noise puts the same shelf's points into the neighbouring voxels);
+    grow=0 marks the points' own voxels only."""
+    from mdcad.fusion.static import StaticMap
+
+    p = np.array([[1.025, 0.525, 1.025]])  # the middle of voxel (20, 10, 20)
+    near = p + [[0.05, 0.0, 0.0], [0.0, -0.05, 0.05], [0.05, 0.05, 0.05]]  # one cell away
+    far = p + [[0.10, 0.0, 0.0], [0.0, 0.0, -0.10]]  # two cells away
+    own = StaticMap(0.05, hold_s=10.0)
+    own.mark(p, 0.0)
+    assert own.lookup(p, 1.0).all() and not own.lookup(near, 1.0).any()
+    grown = StaticMap(0.05, hold_s=10.0)
+    grown.mark(p, 0.0, grow=1)
+    assert grown.lookup(p, 1.0).all() and grown.lookup(near, 1.0).all() and not grown.lookup(far, 1.0).any()
+    assert not grown.lookup(near, 10.5).any()  # held for hold_s only
+
+
 @pytest.mark.parametrize("key,value", [("still_release", "yes"), ("still_window_s", -1.0), ("still_max", 1.5),
-                                       ("moving_min", -0.1)])
+                                       ("moving_min", -0.1), ("still_after_s", 0.0), ("still_settle_s", -0.1),
+                                       ("still_grow", -1), ("still_grow", 1.5)])
 def test_still_release_config_is_checked(key, value):
     with pytest.raises(ValueError, match=f"fusion.{key}"):
         FusionConfig(**{key: value})
