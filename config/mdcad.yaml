@@ -164,10 +164,13 @@ fusion:                    # depth -> one segmented person cloud in the world fr
   # static_person_max: 0.8 # a person-shaped cluster with this fraction of static points is not the person (1 = off)
   # still_release: true    # a person moves, a shelf does not: the cluster sent first that has not moved since
   #                        # it was taken is let go for a person-shaped cluster that moves (docs/fusion.md)
-  # still_window_s: 0.5    # ...once it has been watched this long after the map settled (static_after_s + 0.5 s)
+  # still_window_s: 0.3    # ...once it has been watched this long after the map settled (still_after_s + still_settle_s)
   # still_max: 0.06        # it moved in a group when more of its points than this lie in unsettled voxels...
   # moving_min: 0.5        # ...and the cluster it is let go for has at least this share in them
   # still_gap_s: 1.0       # a voxel unseen this long (hidden by someone passing) is unsettled when seen again
+  # still_after_s: 0.5     # a voxel occupied this long (gaps of at most still_gap_s) is settled
+  # still_settle_s: 0.2    # the watch begins once the map has had still_after_s + this to settle
+  # still_grow: 1          # a cluster let go marks its voxels static and those this many voxels round them
 
 tracker:                   # annealed partitioned particle filter (paper IV)
   # particles: 2000        # particles per partition (the paper used 2000)

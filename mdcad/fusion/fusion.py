@@ -192,13 +192,13 @@ class FusionConfig:
     # at most still_max over still_window_s) is let go for a person-shaped cluster that moves
     # (a moving share of at least moving_min) and becomes static scene (False: off)
     still_release: bool = True
-    still_window_s: float = 0.5
+    still_window_s: float = 0.3
     still_max: float = 0.06
     moving_min: float = 0.5
     still_gap_s: float = 1.0  # a voxel unseen this long (a passer-by hid it) is new when seen again
-    still_after_s: float = 1.0  # a voxel occupied this long (with gaps of at most still_gap_s) is settled
-    still_settle_s: float = 0.5  # the groups are watched once the map has had still_after_s + this to settle
-    still_grow: int = 0  # a cluster let go marks its voxels static and those this many voxels round them
+    still_after_s: float = 0.5  # a voxel occupied this long (with gaps of at most still_gap_s) is settled
+    still_settle_s: float = 0.2  # the groups are watched once the map has had still_after_s + this to settle
+    still_grow: int = 1  # a cluster let go marks its voxels static and those this many voxels round them
 
     @property
     def stride(self) -> int:

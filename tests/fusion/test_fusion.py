@@ -674,15 +674,18 @@ def _still_and_mover(cams, cfg, seconds=3.0, mover=True, first="still"):
 
 def test_a_still_cluster_sent_first_is_let_go_for_one_that_moves():
     """fusion.still_release: the figure standing still that the fusion started on has not moved
-    once the map settled (1.5 s) and for still_window_s (0.5 s) after: it is let go, becomes
-    static scene, and the walking figure is sent first from then on; switched off, the still
-    figure keeps the cloud."""
+    once the map settled (still_after_s + still_settle_s, 0.7 s) and for still_window_s (0.3 s)
+    after: it is let go, becomes static scene, and the walking figure is sent first from then
+    on; switched off, the still figure keeps the cloud. With the times of an earlier default
+    (1.0, 0.5, 0.5 s) the same happens a second later."""
     cams = rig(2)
-    fusion, ys = _still_and_mover(cams, FusionConfig())
-    assert fusion.released == 1
-    assert np.all(np.abs(ys[:19] + 0.8) < 0.15), ys  # before 1.9 s: the still figure
-    switch = int(np.argmax(np.abs(ys - 0.9) < 0.15))
-    assert 19 <= switch <= 23 and np.all(np.abs(ys[switch:] - 0.9) < 0.15), ys
+    for cfg in (FusionConfig(), FusionConfig(still_after_s=1.0, still_settle_s=0.5, still_window_s=0.5)):
+        fusion, ys = _still_and_mover(cams, cfg)
+        assert fusion.released == 1
+        due = round(10 * (cfg.still_after_s + cfg.still_settle_s + cfg.still_window_s))  # groups at 10 Hz
+        assert due >= 10 and np.all(np.abs(ys[:due - 1] + 0.8) < 0.15), ys  # before: the still figure
+        switch = int(np.argmax(np.abs(ys - 0.9) < 0.15))
+        assert due - 1 <= switch <= due + 3 and np.all(np.abs(ys[switch:] - 0.9) < 0.15), (cfg, ys)
     assert fusion.static.lookup(np.array([[0.17, -0.8, 1.2], [-0.17, -0.8, 1.2]]), 3.5).all()  # scene now
     off, ys_off = _still_and_mover(cams, FusionConfig(still_release=False))
     assert off.released == 0 and off.still is None and np.all(np.abs(ys_off + 0.8) < 0.15)
