@@ -290,10 +290,9 @@ tracker:                   # annealed partitioned particle filter (paper IV)
   #   enabled: true        # ...are floored at static_cost in eq. (8) and left out of the explained fraction
   #   static_cost: 0.1     # their floor (units of d^2, at most alpha^2)
   # support:               # the floor carries the body: a prior on the legs (docs/tracking.md)
-  #   enabled: false       # off by default: on the development part it helped loose skirts and coats
-  #                        # and cost heading decisions elsewhere
+  #   enabled: true        # false: the likelihood alone (legs fold up into a loose skirt or coat)
   #   tracking: true       # in frame-to-frame tracking too, not only in searches from the uniform prior
-  #   tolerance: 0.25      # m the lower ankle may be above its standing height for free
+  #   tolerance: 0.12      # m the lower ankle may be above its standing height for free
   #   softness: 0.05       # m of excess beyond it that costs one alpha^2 per scored point
   #   seen_below: 0.15     # only while the cloud has min_points points below this fraction of the height
   #   min_points: 5

@@ -276,20 +276,21 @@ class SupportConfig:
     points than the shins below it, and legs folded up into it would otherwise explain them
     better than the legs that stand on the floor.
 
-    enabled: apply it (False, the default: the likelihood alone, as in the paper; see
-        docs/tracking.md for what it did on the development part and why it is off).
+    enabled: apply it (True, the default; False: the likelihood alone, as in the paper; see
+        docs/tracking.md for what it does on mdeval's development and test parts).
     tracking: apply it in the frame-to-frame tracking of the legs too, not only in the searches
         from the uniform prior (initialisation, re-detection).
-    tolerance: the excess height (m) that costs nothing: a stride, a run's flight, a small jump.
+    tolerance: the excess height (m) of the lower ankle that costs nothing: a stride's stance
+        foot lifting, a run's flight (a higher jump is charged while it lasts).
     softness: the excess (m) beyond the tolerance that costs one alpha^2 per scored point.
     seen_below: the cloud must hold at least ``min_points`` points below this fraction of the
         height (the lower legs are seen; an upper body alone, someone behind a desk, are free).
     min_points: see ``seen_below``.
     """
 
-    enabled: bool = False
+    enabled: bool = True
     tracking: bool = True
-    tolerance: float = 0.25
+    tolerance: float = 0.12
     softness: float = 0.05
     seen_below: float = 0.15
     min_points: int = 5

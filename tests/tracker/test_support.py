@@ -34,7 +34,7 @@ def test_support_costs_nothing_standing_and_grows_with_the_ankle_raised():
     x = rest_pose((0.0, 0.0, STAND_Z))
     pts = np.asarray(cloud(x).points)
     top = filt.support_top(pts)
-    assert top == pytest.approx(0.039 * DIMS.height + 0.25)
+    assert top == pytest.approx(0.039 * DIMS.height + ON.tolerance)
     R, root = _leg(x)
     standing = np.zeros((1, 4))
     knee_up = np.array([[1.2, 0.0, 0.0, 1.4]])  # hip flexed, knee bent: the ankle ~0.5 m up
@@ -57,7 +57,8 @@ def test_support_is_off_without_lower_legs_in_view_or_when_disabled():
     pts = np.asarray(cloud(x).points)
     upper = pts[pts[:, 2] > 0.8]  # an upper body: someone behind a desk, close to a camera
     assert filt.support_top(pts) is not None and filt.support_top(upper) is None
-    assert _filter().support_top(pts) is None  # off by default
+    assert _filter().support_top(pts) is not None  # on by default
+    assert _filter(support=SupportConfig(enabled=False)).support_top(pts) is None
 
 
 @pytest.mark.parametrize("key,value,text", [("tolerance", -0.1, ">= 0"), ("softness", 0.0, "> 0"),
@@ -67,7 +68,8 @@ def test_support_config_is_checked(key, value, text):
         SupportConfig(**{key: value})
     with pytest.raises(ValueError, match="tracker.support.enabled"):
         SupportConfig(enabled="yes")
-    assert not TrackerConfig().support.enabled and TrackerConfig().support.tracking
+    assert TrackerConfig().support.enabled and TrackerConfig().support.tracking
+    assert TrackerConfig().support.tolerance == 0.12
 
 
 def _skirt(x, rng, n=2500):
@@ -108,5 +110,5 @@ def test_legs_stay_on_the_floor_under_a_flared_skirt():
             j = est.joints
             zs.append(min(j[JOINT_INDEX["rankle"], 2], j[JOINT_INDEX["lankle"], 2]))
         lowest[on] = max(zs[4:])
-    assert lowest[True] <= ankle + 0.25 + 0.05, lowest
+    assert lowest[True] <= ankle + SupportConfig().tolerance + 0.05, lowest
     assert lowest[False] > lowest[True] + 0.15, lowest  # without it the legs fold up into the skirt
