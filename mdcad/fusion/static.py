@@ -43,9 +43,14 @@ class StaticMap:
         self.last = np.full(self.size, -np.inf)  # the last sighting
         self.static_until = np.full(self.size, -np.inf)
 
-    def _cells(self, points: np.ndarray) -> np.ndarray:
-        ijk = np.floor(np.asarray(points, dtype=np.float64)[:, :3] / self.voxel).astype(np.int64)
+    def _voxels(self, points: np.ndarray) -> np.ndarray:
+        return np.floor(np.asarray(points, dtype=np.float64)[:, :3] / self.voxel).astype(np.int64)
+
+    def _hash(self, ijk: np.ndarray) -> np.ndarray:
         return np.bitwise_xor.reduce(ijk * _PRIMES, axis=1) & (self.size - 1)
+
+    def _cells(self, points: np.ndarray) -> np.ndarray:
+        return self._hash(self._voxels(points))
 
     def update(self, outside: np.ndarray, t: float) -> None:
         """Learn from the points ``(n, 3)`` outside the person's cloud, seen at time ``t`` (s)."""
@@ -65,10 +70,10 @@ class StaticMap:
         same surface's points into the neighbouring voxels)."""
         if not len(points):
             return
-        pts = np.asarray(points, dtype=np.float64)[:, :3]
-        r = range(-int(grow), int(grow) + 1)
-        for off in ([i, j, k] for i in r for j in r for k in r):
-            self.static_until[self._cells(pts + self.voxel * np.asarray(off, dtype=np.float64))] = t + self.hold_s
+        ijk = np.unique(self._voxels(points), axis=0)
+        r = np.arange(-int(grow), int(grow) + 1)
+        offsets = np.stack(np.meshgrid(r, r, r, indexing="ij"), axis=-1).reshape(-1, 3)
+        self.static_until[self._hash((ijk[:, None, :] + offsets[None]).reshape(-1, 3))] = t + self.hold_s
 
     def lookup(self, points: np.ndarray, t: float) -> np.ndarray:
         """``(n,)`` bool: which of the person's points ``(n, 3)`` lie in a static voxel at ``t``."""
