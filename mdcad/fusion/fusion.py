@@ -43,6 +43,7 @@ from mdcad.fusion.segmentation import (
     describe_clusters,
     euclidean_clusters,
     fit_floor_plane,
+    segment_distance,
     select_people,
 )
 from mdcad.fusion.static import StaticMap
@@ -162,7 +163,14 @@ class FusionConfig:
     # no longer joins a person to everything else that stands on it (0 = cluster all points)
     cluster_above: float = 0.10
     max_people: int = 1  # clusters reported in extra["people"]; the cloud is the first
-    search_radius: float = 1.0  # keep following a cluster within this of the last position
+    search_radius: float = 0.5  # keep following a cluster within this of the last position (the search segment)
+    # with none within search_radius, take no other cluster for the person this long after the
+    # last group that had them (hidden, or out of the common view: the rescue follows them); 0 = off
+    hold_s: float = 2.0
+    # the search follows the person's motion: a cluster within search_radius of the segment from
+    # the last position to where the person's speed (at most search_max_speed) has taken them since
+    search_motion: bool = True
+    search_max_speed: float = 4.0  # m/s
     # other person-shaped clusters sent with the cloud (extra["candidates"]) for the tracker to
     # compare at (re-)initialisation and to follow (0 = off: the cloud alone)
     candidates: int = 2
@@ -230,7 +238,7 @@ class FusionConfig:
                     "static_hold_s",
                     "floor_fit_band", "floor_fit_max_tilt_deg", "floor_fit_max_shift",
                     "static_person_max", "still_window_s", "still_max", "moving_min", "still_gap_s",
-                    "still_after_s", "still_settle_s", "cluster_above"):  # fmt: skip
+                    "still_after_s", "still_settle_s", "cluster_above", "hold_s", "search_max_speed"):  # fmt: skip
             v = getattr(self, key)
             positive = key not in (
                 "min_depth",
@@ -251,11 +259,12 @@ class FusionConfig:
                 "still_gap_s",
                 "still_settle_s",
                 "cluster_above",
+                "hold_s",
             )
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0 \
                     or (positive and v == 0):  # fmt: skip
                 bad(key, f"must be a {'positive' if positive else 'non-negative'} number, got {v!r}")
-        for key in ("person_cut_view", "still_release"):
+        for key in ("person_cut_view", "still_release", "search_motion"):
             if not isinstance(getattr(self, key), bool):
                 bad(key, f"must be true or false, got {getattr(self, key)!r}")
         for key in ("still_max", "moving_min"):
@@ -333,6 +342,11 @@ class Fusion:
         self.previous: np.ndarray | None = None  # (3,) last person centroid
         self._last_box: tuple[np.ndarray, np.ndarray, float] | None = None  # the last cloud's (lo, hi, t)
         self._follow: np.ndarray | None = None  # set by follow(): the cluster the tracker took instead
+        self._had_t: float | None = None  # the last group with a person sent first (hold_s)
+        self._forget = False  # reset() during a hold: forget the position once it has run out
+        self._velocity = np.zeros(2)  # the person's horizontal velocity (search_motion)
+        self._seen_t: float | None = None  # when ``previous`` was last set from the person's points
+        self.held = 0  # groups in which hold_s kept another cluster from being taken
         self.groups = 0
         cfg = self.config
         # the floor plane: height above it = floor_n . p + floor_d (world z = 0 until fitted)
@@ -599,12 +613,30 @@ class Fusion:
                         c.person = False
             centre = self._centre
             follow, self._follow = self._follow, None
+            if follow is not None and cfg.hold_s > 0 and not any(
+                    c.person and np.hypot(*(c.centroid[:2] - follow[:2])) <= cfg.search_radius for c in clusters):
+                follow = None  # the hint came after its cluster was gone (let go as still): not held there
             if follow is not None:  # the tracker follows another cluster than the last one sent first
                 self.previous = follow
                 self._watched = None
+                self._velocity = np.zeros(2)
+            hold = cfg.hold_s > 0 and self._had_t is not None and 0 <= t - self._had_t <= cfg.hold_s
+            if self._forget and not hold:  # reset() during a hold takes effect once it has run out
+                self.previous, self._forget = None, False
+            ahead = None
+            if cfg.search_motion and self.previous is not None and self._had_t is not None:
+                ahead = self.previous[:2] + self._velocity * max(0.0, t - self._seen_t)
             people = select_people(clusters, previous=self.previous, centre=centre,
                                    search_radius=cfg.search_radius, max_people=max(cfg.max_people,
-                                                                                   1 + cfg.candidates))  # fmt: skip
+                                                                                   1 + cfg.candidates),
+                                   hold=hold, ahead=ahead)  # fmt: skip
+            if cfg.search_motion:
+                self._track_motion(people[0] if people else None, ahead, t)
+            if people:
+                self._had_t = self._seen_t = t
+            elif hold and any(c.person for c in clusters):
+                self.held += 1
+                extra["held"] = True
             if self.still is not None:
                 people = self._release_still(points, labels, clusters, people, t)
             extra["people"] = [{"centroid": c.centroid.tolist(), "size": c.size, "lo": c.lo.tolist(),
@@ -633,6 +665,9 @@ class Fusion:
                 extra["rescued"] = int(len(more[0]))
                 if not len(points):
                     extra["followed"] = True  # the person left the common view: one camera's points
+                    if cfg.hold_s > 0:  # where they are now: back in the common view, they are near it
+                        self.previous = more[0].mean(axis=0).astype(np.float64)
+                        self._seen_t = t
                 points = np.concatenate([points, more[0]])
                 cam_ids = np.concatenate([cam_ids, more[1]])
                 pixels = np.concatenate([pixels, more[2]])
@@ -658,6 +693,24 @@ class Fusion:
             extra["static_points"] = int(np.count_nonzero(clutter))
         return PointCloud(points.astype(np.float32, copy=False), cam_ids.astype(np.uint8), float(t), int(seq),
                           tuple(names), miss, float(host_ts), extra, static=clutter)  # fmt: skip
+
+    def _track_motion(self, first, ahead, t) -> None:
+        """``fusion.search_motion``: the horizontal velocity of the person sent first, from the
+        centroids of the groups in which the same cluster went on (within ``search_radius`` of
+        the search segment), smoothed over about two groups and capped at ``search_max_speed``;
+        zero for a cluster newly taken."""
+        cfg = self.config
+        if first is None:
+            return
+        prev = self.previous
+        if prev is None or self._seen_t is None or t <= self._seen_t or \
+                segment_distance(first.centroid[:2], prev[:2], ahead[:2] if ahead is not None else prev[:2]) \
+                > cfg.search_radius:  # fmt: skip
+            self._velocity = np.zeros(2)
+            return
+        v = 0.5 * self._velocity + 0.5 * (first.centroid[:2] - prev[:2]) / (t - self._seen_t)
+        speed = float(np.hypot(*v))
+        self._velocity = v if speed <= cfg.search_max_speed else v * (cfg.search_max_speed / speed)
 
     def _release_still(self, points, labels, clusters, people, t):
         """``fusion.still_release``: a person moves, a shelf or a chair does not. Each group the
@@ -879,8 +932,13 @@ class Fusion:
         return self.fuse(group.frames, group.t, group.seq, host, group.missing, return_pixels)
 
     def reset(self) -> None:
-        """Forget the last person position (after the track is lost); the static map stays."""
-        self.previous = None
+        """Forget the last person position (after the track is lost); the static map stays.
+        With ``hold_s``, once the hold has run out: the track is lost when the person leaves
+        the common view, and another cluster is not taken for them before then."""
+        if self.config.hold_s > 0 and self.previous is not None:
+            self._forget = True
+        else:
+            self.previous = None
         self._follow = None
 
     def follow(self, centroid) -> None:

@@ -333,15 +333,28 @@ def attach_parts(points: np.ndarray, labels: np.ndarray, person: Cluster, cluste
     return mask
 
 
+def segment_distance(p, a, b) -> float:
+    """Distance from point ``p`` to the segment from ``a`` to ``b`` (any dimension)."""
+    p, a, b = (np.asarray(v, dtype=np.float64) for v in (p, a, b))
+    ab = b - a
+    den = float(ab @ ab)
+    s = 0.0 if den == 0.0 else min(1.0, max(0.0, float((p - a) @ ab) / den))
+    return float(np.linalg.norm(p - (a + s * ab)))
+
+
 def select_people(clusters: list[Cluster], *, previous: np.ndarray | None = None,
                   centre: np.ndarray | None = None, search_radius: float = 1.0,
-                  max_people: int = 1) -> list[Cluster]:  # fmt: skip
+                  max_people: int = 1, hold: bool = False,
+                  ahead: np.ndarray | None = None) -> list[Cluster]:  # fmt: skip
     """Pick the person(s) among described clusters (person-shaped only).
 
     The first is the person-shaped cluster nearest ``previous`` (the last position; horizontal
     distance) within ``search_radius``, or, with no such cluster, the largest near ``centre``
-    (ties of size go to the nearer one). Up to
-    ``max_people - 1`` further person-shaped clusters follow by size.
+    (ties of size go to the nearer one); with ``hold`` (and ``previous``) none then: the
+    person is hidden or out of the common view, and another cluster is not taken for them
+    (``fusion.hold_s``). ``ahead``: where the person's motion since ``previous`` would have taken
+    them (``fusion.search_motion``); the distance is then to the nearest point of the segment
+    from ``previous`` to it. Up to ``max_people - 1`` further person-shaped clusters follow by size.
     """
     cand = [c for c in clusters if c.person]
     if not cand:
@@ -350,11 +363,16 @@ def select_people(clusters: list[Cluster], *, previous: np.ndarray | None = None
     def hdist(c: Cluster, p) -> float:
         return float(np.hypot(c.centroid[0] - p[0], c.centroid[1] - p[1]))
 
+    def gate(c: Cluster) -> float:
+        return hdist(c, previous) if ahead is None else segment_distance(c.centroid[:2], previous[:2], ahead[:2])
+
     first = None
     if previous is not None:
-        near = [c for c in cand if hdist(c, previous) <= search_radius]
+        near = [c for c in cand if gate(c) <= search_radius]
         if near:  # the nearest: a larger cluster close by (a shelf, a passer-by) does not take over
-            first = min(near, key=lambda c: (hdist(c, previous), -c.size))
+            first = min(near, key=lambda c: (gate(c), -c.size))
+        elif hold:
+            return []
     if first is None:
         ref = centre if centre is not None else np.zeros(3)
         first = max(cand, key=lambda c: (c.size, -hdist(c, ref)))

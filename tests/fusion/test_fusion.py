@@ -748,3 +748,105 @@ def test_clusters_above_the_floor_band_separate_what_floor_noise_joins():
     assert np.array_equal(same, euclidean_clusters(pts, 0.05, 1)[0])
     with pytest.raises(ValueError, match="cluster_above"):
         FusionConfig(cluster_above=-0.1)
+
+
+# ----------------------------------------------------------------------------- hold
+def _leaves_and_other(cams, cfg, back_at=None, reset_at=None):
+    """10 Hz: a figure at (0, -0.8) for 0.5 s, then gone (out of the common view) while another
+    stands at (0.6, 0.9), 1.8 m away; with ``back_at`` (s) the first is back from then on.
+    ``reset_at``: the group at which ``Fusion.reset`` is called (the daemon's track lost).
+    Returns the fusion and, per group, the y of the cloud's mean (NaN: an empty cloud) and
+    whether the group was held."""
+    fusion = Fusion(cams, cfg)
+    ys, held = [], []
+    for i in range(20):
+        t = i / 10
+        people = [(0.6, 0.9)] if i >= 5 else [(0.0, -0.8)]
+        if back_at is not None and t >= back_at - 1e-9:
+            people.append((0.0, -0.8))
+        if reset_at == i:
+            fusion.reset()
+        depths = {c.name: render(c, people=people, table=False)[0] for c in cams}
+        cloud = fusion.fuse(depths, t=t, seq=i)
+        ys.append(float(cloud.points[:, 1].mean()) if len(cloud.points) else float("nan"))
+        held.append(bool(cloud.extra.get("held")))
+    return fusion, np.array(ys), np.array(held)
+
+
+def test_hold_takes_no_other_cluster_for_the_person_for_hold_s():
+    """fusion.hold_s: the person sent first vanishes (t = 0.5 s) and the only person-shaped
+    cluster left is 1.8 m away (beyond search_radius). Off (0), the other is sent from the next
+    group on; with 0.5 s (the default is 2.0 s), the groups up to 0.5 s after the last that had the person (t = 0.4)
+    send no cluster, and from t = 1.0 the other is taken. A reset (the daemon's lost track)
+    inside the hold does not end it."""
+    cams = rig(2)
+    off, ys, held = _leaves_and_other(cams, FusionConfig(hold_s=0.0))
+    assert np.all(np.abs(ys[:5] + 0.8) < 0.15) and np.all(np.abs(ys[5:] - 0.9) < 0.15), ys
+    assert not held.any() and off.held == 0
+    for reset_at in (None, 6):
+        on, ys, held = _leaves_and_other(cams, FusionConfig(hold_s=0.5), reset_at=reset_at)
+        assert np.all(np.abs(ys[:5] + 0.8) < 0.15), ys
+        assert np.all(np.isnan(ys[5:10])) and held[5:10].all() and on.held == 5, (ys, held)
+        assert np.all(np.abs(ys[10:] - 0.9) < 0.15) and not held[10:].any(), ys
+
+
+def test_a_person_back_within_the_hold_is_taken_again():
+    cams = rig(2)
+    fusion, ys, held = _leaves_and_other(cams, FusionConfig(hold_s=1.0), back_at=0.8)
+    assert np.all(np.isnan(ys[5:8])) and held[5:8].all()
+    assert np.all(np.abs(ys[8:] + 0.8) < 0.15), ys  # the person again, not the other
+    assert fusion.held == 3
+
+
+@pytest.mark.parametrize("value", [-0.5, float("nan"), "1"])
+def test_hold_config_is_checked(value):
+    with pytest.raises(ValueError, match="fusion.hold_s"):
+        FusionConfig(hold_s=value)
+
+
+def test_segment_distance():
+    from mdcad.fusion.segmentation import segment_distance
+
+    assert segment_distance([0.5, 1.0], [0, 0], [1, 0]) == pytest.approx(1.0)
+    assert segment_distance([2.0, 0.0], [0, 0], [1, 0]) == pytest.approx(1.0)  # beyond the end
+    assert segment_distance([-3.0, 4.0], [0, 0], [1, 0]) == pytest.approx(5.0)  # before the start
+    assert segment_distance([3.0, 4.0], [0, 0], [0, 0]) == pytest.approx(5.0)  # a point
+
+
+def test_search_motion_takes_a_walker_back_where_their_speed_put_them():
+    """A figure walks along y = -0.8 at 1 m/s (10 Hz), is hidden from t = 0.5 to 0.9 s and is
+    back at t = 1.0 s, 0.6 m on from where it was last seen: beyond search_radius (0.5 m) of
+    that position, so without fusion.search_motion it is held (hold_s) and then taken afresh
+    as the largest cluster; with it, the search reaches along the walk and takes it back at
+    once. A figure standing 1.7 m away is never taken."""
+    cams = rig(2)
+
+    def run(motion):
+        fusion = Fusion(cams, FusionConfig(hold_s=1.0, search_radius=0.5, search_motion=motion))
+        xs, held = [], []
+        for i in range(16):
+            t = i / 10
+            people = [(-0.5, 0.9)]
+            if not 5 <= i <= 9:
+                people.insert(0, (-0.9 + 1.0 * t, -0.8))
+            depths = {c.name: render(c, people=people, table=False)[0] for c in cams}
+            fusion.previous = np.array([-0.9, -0.8, 1.0]) if i == 0 else fusion.previous
+            cloud = fusion.fuse(depths, t=t, seq=i)
+            xs.append(float(cloud.points[:, 0].mean()) if len(cloud.points) else float("nan"))
+            held.append(bool(cloud.extra.get("held")))
+        return np.array(xs), np.array(held), fusion
+
+    xs, held, fusion = run(True)
+    walker = -0.9 + 0.1 * np.arange(16)
+    assert np.all(np.abs(xs[:5] - walker[:5]) < 0.12) and held[5:10].all(), (xs, held)
+    assert np.all(np.abs(xs[10:] - walker[10:]) < 0.12) and not held[10:].any(), xs
+    assert 0.7 < np.hypot(*fusion._velocity) < 1.3
+    xs, held, _ = run(False)
+    assert held[5:15].all() and np.all(np.isnan(xs[10:15])), (xs, held)  # held until 1.4 s
+
+
+@pytest.mark.parametrize("key,value", [("search_motion", 1), ("search_max_speed", 0.0),
+                                       ("search_max_speed", -1.0)])
+def test_search_motion_config_is_checked(key, value):
+    with pytest.raises(ValueError, match=f"fusion.{key}"):
+        FusionConfig(**{key: value})
