@@ -138,7 +138,10 @@ fusion:                    # depth -> one segmented person cloud in the world fr
   # cluster_above: 0.10    # cluster what is this high over the floor, then attach the feet below (0 = all points):
   #                        # the noise of a far floor just above the crop no longer joins people to furniture
   # max_people: 1          # clusters reported; the cloud is the first
-  # search_radius: 1.0     # keep following the cluster nearest its last position within this
+  # search_radius: 0.5     # keep following the cluster nearest its last position within this
+  # search_motion: true    # ...or within this of the segment from it along the person's motion
+  # search_max_speed: 4.0  # the person's speed for search_motion is at most this (m/s)
+  # hold_s: 2.0            # with none within reach, take no other cluster for the person this long (s; 0 = off)
   # candidates: 2          # other person-shaped clusters sent with the cloud, for the tracker to compare
   #                        # at (re-)initialisation and to follow (0 = off: the cloud alone)
   # person_min_height: 0.9 # a person's top is at least this high...
