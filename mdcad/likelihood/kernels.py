@@ -141,6 +141,10 @@ def build_program(context, name: str, defines: Mapping[str, Any] | None = None):
     options = build_options({**defines, "MDCAD_CL_HEADERS": _headers_digest(directory)}, directory)
     devices = ", ".join(_describe(d) for d in context.devices)
     verbose = os.environ.get("MDCAD_CL_VERBOSE", "") not in ("", "0")
+    if not verbose:
+        # the OpenCL option that inhibits warnings: PoCL's compiler prints "N warnings generated."
+        # to the process's stderr on every build otherwise (its -Wpsabi notes on 16-wide vectors)
+        options = [*options, "-w"]
     me = threading.current_thread()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")

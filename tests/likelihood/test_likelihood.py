@@ -743,3 +743,34 @@ def test_a_kernel_cache_race_is_retried_and_a_compile_error_is_not():
     with pytest.raises(Error, match="rename temporary"):
         kernels._build_retrying(cl, None, "src", [])
     assert cl.builds == kernels.BUILD_RETRIES
+
+
+_BUILD_ONCE = """
+import pyopencl as cl
+from mdcad.likelihood import kernels
+from mdcad.likelihood.device import choose_device
+ctx = cl.Context([choose_device().device])
+kernels.build_program(ctx, "likelihood.cl", {"NPARTS": 3, "VEC": 16})
+print("built")
+"""
+
+
+@pytest.mark.parametrize("verbose", ["", "1"])
+def test_a_fresh_kernel_build_prints_nothing_unless_asked(device, tmp_path, verbose):
+    """PoCL's compiler writes "N warnings generated." to the process's stderr on every build it
+    does not find in its cache; a first `mdcad track` or `mdcad run` printed eight such lines.
+    The build passes the OpenCL option -w unless MDCAD_CL_VERBOSE asks for the compiler's output,
+    which then still shows (so this checks the build that printed them)."""
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "POCL_CACHE_DIR": str(tmp_path / f"cache{verbose}"), "MDCAD_CL_VERBOSE": verbose}
+    out = subprocess.run([sys.executable, "-c", _BUILD_ONCE], capture_output=True, text=True, env=env,
+                         timeout=600, check=True)  # fmt: skip
+    assert out.stdout.strip() == "built"
+    if verbose:
+        if "Portable Computing Language" in device.device.platform.name:  # PoCL's CPU compiler warns
+            assert "warning" in out.stderr
+    else:
+        assert out.stderr == ""
