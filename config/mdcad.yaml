@@ -153,7 +153,6 @@ fusion:                    # depth -> one segmented person cloud in the world fr
   # person_cut_min_extent: 0.30  # such a cut-off person is at least this tall (m)
   # attach_margin: 0.30    # other clusters within the person's box grown by this join it
   # view_rescue: 0.30      # points outside a camera's view within this of the person, joined to them, stay (0 = off)
-  # view_follow_common: true  # the follow also takes the common view's points of no person-shaped cluster in its box
   # view_follow_s: 0.5     # the rescue follows the person out of the common view: this long after a cloud, the
   #                        # readings within its box (grown by view_rescue) stay, one camera's view of the person (0 = off)
   # floor_fit: true        # fit the floor plane (RANSAC) and crop floor_height above it, not above z = 0

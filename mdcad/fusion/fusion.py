@@ -182,8 +182,6 @@ class FusionConfig:
     person_cut_min_extent: float = 0.30  # such a cut-off person is at least this tall (m)
     attach_margin: float = 0.30  # non-person clusters within the person's box grown by this join it
     view_rescue: float = 0.30  # points outside a view within this of the person's box, joined to it, stay
-    # the follow takes the common view's points of no person-shaped cluster within its box, too
-    view_follow_common: bool = True
     view_follow_s: float = 0.5  # the rescue follows the person out of the common view: this long after a
     #                             cloud, the readings outside within its box (grown by view_rescue) stay
     floor_fit: bool = True  # fit the floor plane to the cloud and crop floor_height above it, not above z = 0
@@ -266,7 +264,7 @@ class FusionConfig:
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0 \
                     or (positive and v == 0):  # fmt: skip
                 bad(key, f"must be a {'positive' if positive else 'non-negative'} number, got {v!r}")
-        for key in ("person_cut_view", "still_release", "search_motion", "view_follow_common"):
+        for key in ("person_cut_view", "still_release", "search_motion"):
             if not isinstance(getattr(self, key), bool):
                 bad(key, f"must be true or false, got {getattr(self, key)!r}")
         for key in ("still_max", "moving_min"):
@@ -592,7 +590,6 @@ class Fusion:
             points = np.zeros((0, 3), np.float32)
             cam_ids = np.zeros(0, np.uint8)
             pixels = np.zeros((0, 2), np.int32)
-        spare = None  # the common view's points the follow may take (view_follow_common)
         extra: dict = {"skipped": skipped, "cropped": int(len(points)), "people": [], "person": None,
                        "learning_background": learning}  # fmt: skip
         if cfg.segment and len(points):
@@ -658,17 +655,12 @@ class Fusion:
                     extra["candidates"] = cands
             else:
                 keep = np.zeros(len(points), bool)
-                if cfg.view_follow_common and self._follows(t):
-                    # the follow's candidates in the common view: the clustered points of no
-                    # person-shaped cluster (part of someone whose rest only one camera sees)
-                    free = (labels >= 0) & ~np.isin(labels, [c.label for c in clusters if c.person])
-                    spare = (points[free], cam_ids[free], pixels[free])
             if self.static is not None:
                 self.static.update(points[~keep], t)
             points, cam_ids, pixels = points[keep], cam_ids[keep], pixels[keep]
         last = self._last_box if self._follows(t) else None
         if cfg.segment and outside and (len(points) or last is not None):
-            more = self._rescue(points, outside, last, spare)
+            more = self._rescue(points, outside, last)
             if more is not None:
                 extra["rescued"] = int(len(more[0]))
                 if not len(points):
@@ -850,8 +842,8 @@ class Fusion:
         c = self.config
         return c.view_follow_s > 0 and self._last_box is not None and 0 <= t - self._last_box[2] <= c.view_follow_s
 
-    def _rescue(self, person: np.ndarray, outside: list, last: tuple | None = None,
-                spare: tuple | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:  # fmt: skip
+    def _rescue(self, person: np.ndarray, outside: list,
+                last: tuple | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:  # fmt: skip
         """The readings outside another camera's view that belong to the person: within
         ``view_rescue`` (horizontally; at any height) of the box of the person's points
         ``person`` and connected to them (Euclidean clusters of ``cluster_tolerance``).
@@ -862,9 +854,6 @@ class Fusion:
         the readings within the last box (at least ``min_cluster_points``, at most
         ``person_max_width`` across horizontally) is the person; each such cloud renews the box,
         and the width keeps a wall beside the exit from growing the box by ``view_rescue`` a frame.
-        ``spare``: ``(points, camera ids, pixels)`` of the common view that this cluster may take
-        as well (``view_follow_common``: someone walking along the edge of the common view has
-        part of the body inside it, too little to be person-shaped).
 
         The working-volume test removes the room, but also what of the person one camera
         sees and another cannot: the feet and head of someone near a camera, whose view cuts
@@ -917,13 +906,6 @@ class Fusion:
                 got_p.append(pts)
                 got_x.append(pix)
                 got_i.append(np.full(len(pts), index, np.uint8))
-        if spare is not None and not len(person) and len(spare[0]):
-            sp = spare[0]
-            box = np.all((sp[:, :2] >= lo[:2]) & (sp[:, :2] <= hi[:2]), axis=1)
-            if box.any():
-                got_p.append(sp[box])
-                got_i.append(spare[1][box])
-                got_x.append(spare[2][box])
         if not got_p:
             return None
         cand = np.concatenate(got_p)

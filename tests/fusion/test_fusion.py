@@ -850,25 +850,3 @@ def test_search_motion_takes_a_walker_back_where_their_speed_put_them():
 def test_search_motion_config_is_checked(key, value):
     with pytest.raises(ValueError, match=f"fusion.{key}"):
         FusionConfig(**{key: value})
-
-
-def test_the_follow_takes_the_part_of_the_person_left_in_the_common_view():
-    """fusion.view_follow_common: walking out of cam0's view, the person is no longer
-    person-shaped in the common view a few groups before they leave it (12 groups on, a part of
-    the body too short to be a person is left inside it). The follow takes that part with cam1's
-    points outside the common view: nearly all of the person, and nothing else; without it, the
-    part inside is missing."""
-    cams = rig(2)
-    path = [(1.2 + 0.02 * i, 0.6 + 0.03 * i) for i in range(13)]
-    got = {}
-    for common in (True, False):
-        fusion = Fusion(cams, FusionConfig(view_follow_common=common))
-        for i, xy in enumerate(path):
-            rendered = {c.name: render(c, people=(xy,), table=False) for c in cams}
-            depths = {k: v[0] for k, v in rendered.items()}
-            labels = {k: v[1] for k, v in rendered.items()}
-            cloud = fusion.fuse(depths, t=i / 30, seq=i, return_pixels=True)
-        assert cloud.extra.get("followed") and cloud.extra["person"] is None  # not person-shaped inside
-        got[common] = precision_recall(cloud, labels, depths, FusionConfig().stride)
-    assert got[True][0] >= 0.99 and got[False][0] >= 0.99, got
-    assert got[True][1] > 0.95 and got[False][1] < 0.9, got
