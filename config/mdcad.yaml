@@ -195,6 +195,8 @@ tracker:                   # annealed partitioned particle filter (paper IV)
   # limb_margin: 0.25      # a limb is scored on the points this close (m) to its previous bones (0 = its reach)
   # velocity: 0.5          # fraction of particles moved by the recent velocity before the random walk
   #                        # (a constant-velocity hypothesis for fast motion; 0 = random walk alone)
+  # new_person: true       # a lost frame of a cluster the fusion took afresh (a still one let go, another person
+  #                        # after the hold) is searched at once, with its heading race, not after lost_frames
   # cloud_anchor: 0.1      # after a lost frame or a gap: this fraction of the torso's particles starts
   #                        # where the cloud puts the pelvis (its median + the last offset; 0 = never)
   # lost_score: 0.45       # a frame is lost when fewer than this fraction of points is explained...

@@ -626,6 +626,7 @@ class Fusion:
             ahead = None
             if cfg.search_motion and self.previous is not None and self._had_t is not None:
                 ahead = self.previous[:2] + self._velocity * max(0.0, t - self._seen_t)
+            before = self.previous
             people = select_people(clusters, previous=self.previous, centre=centre,
                                    search_radius=cfg.search_radius, max_people=max(cfg.max_people,
                                                                                    1 + cfg.candidates),
@@ -637,8 +638,15 @@ class Fusion:
             elif hold and any(c.person for c in clusters):
                 self.held += 1
                 extra["held"] = True
+            # taken afresh: not the continuation of the cluster sent before (tracker.new_person)
+            fresh = bool(people) and before is not None and segment_distance(
+                people[0].centroid[:2], before[:2], (ahead if ahead is not None else before)[:2]) > cfg.search_radius
             if self.still is not None:
+                released = self.released
                 people = self._release_still(points, labels, clusters, people, t)
+                fresh = fresh or self.released != released
+            if fresh:
+                extra["new_person"] = True
             extra["people"] = [{"centroid": c.centroid.tolist(), "size": c.size, "lo": c.lo.tolist(),
                                 "hi": c.hi.tolist()} for c in people[: cfg.max_people]]  # fmt: skip
             if people:

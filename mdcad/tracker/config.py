@@ -384,6 +384,10 @@ class TrackerConfig:
         (False: the cloud sent first alone).
     candidate_switch: while tracking, a candidate is followed instead of the cloud sent
         first when its centroid is nearer the track's pelvis by more than this (m).
+    new_person: a lost frame of a cloud the fusion took afresh (``extra["new_person"]``: a
+        still cluster let go for one that moves, or another person taken after the hold) is
+        re-initialised on at once, with its heading race, instead of after ``lost_frames``
+        (the track of the cluster before would otherwise be pulled onto it, with its heading).
     """
 
     particles: int = 2000
@@ -414,12 +418,14 @@ class TrackerConfig:
     support: SupportConfig = field(default_factory=SupportConfig)
     candidates: bool = True
     candidate_switch: float = 0.3
+    new_person: bool = True
 
     def __post_init__(self):
         from mdcad.model.kinematics import PARTITIONS
 
-        if not isinstance(self.candidates, bool):
-            raise ValueError(f"tracker.candidates must be true or false, got {self.candidates!r}")
+        for key in ("candidates", "new_person"):
+            if not isinstance(getattr(self, key), bool):
+                raise ValueError(f"tracker.{key} must be true or false, got {getattr(self, key)!r}")
         if not self.candidate_switch >= 0:
             raise ValueError(f"tracker.candidate_switch must be >= 0, got {self.candidate_switch}")
 

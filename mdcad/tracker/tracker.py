@@ -182,6 +182,7 @@ class Tracker:
         h.W = forward_kinematics(h.x, self.dims).world_to_part()[0]
         self.h = h
         self.race.offer(hyps, h)
+        self.backwards.restart()
         self._initialisations += 1
         return float(np.mean(self.filter.costs(h.x).min(axis=0) < self.config.alpha**2))
 
@@ -252,6 +253,8 @@ class Tracker:
         explained = filt.explained(self.h)
         lost = explained < cfg.lost_score
         self.low = self.low + 1 if lost else 0
+        if lost and before is not None and cfg.new_person and cloud.extra and cloud.extra.get("new_person"):
+            self.low = max(self.low, cfg.lost_frames)  # another cluster than the track's: search it now
         if not lost:
             self._set_anchor(pts)
         self._unfinished = (frame, before, dt, explained)

@@ -850,3 +850,27 @@ def test_search_motion_takes_a_walker_back_where_their_speed_put_them():
 def test_search_motion_config_is_checked(key, value):
     with pytest.raises(ValueError, match=f"fusion.{key}"):
         FusionConfig(**{key: value})
+
+
+def test_a_cluster_taken_afresh_is_flagged_new_person():
+    """extra["new_person"] marks the group whose cloud is another cluster than the one sent
+    before (tracker.new_person): the group in which a still cluster is let go for one that
+    moves, and the first group after the hold in which another person is taken; no group of a
+    cluster that goes on, and not the very first (nothing was sent before)."""
+    cams = rig(2)
+    fusion = Fusion(cams, FusionConfig())
+    fusion.previous = np.array([0.0, -0.8, 1.0])
+    flags = []
+    for i in range(20):
+        t = i / 10
+        depths = {c.name: render(c, people=[(0.0, -0.8), (-0.9 + 0.5 * t, 0.9)], table=False)[0] for c in cams}
+        flags.append(bool(fusion.fuse(depths, t=t, seq=i).extra.get("new_person")))
+    assert fusion.released == 1 and sum(flags) == 1, flags
+    fusion = Fusion(cams, FusionConfig(hold_s=0.5))
+    flags = []
+    for i in range(15):
+        t = i / 10
+        people = [(0.6, 0.9)] if i >= 5 else [(0.0, -0.8)]
+        depths = {c.name: render(c, people=people, table=False)[0] for c in cams}
+        flags.append(bool(fusion.fuse(depths, t=t, seq=i).extra.get("new_person")))
+    assert flags == [False] * 10 + [True] + [False] * 4, flags  # t = 1.0: the other, after the hold

@@ -124,3 +124,40 @@ def test_the_cloud_anchor_leaves_a_track_that_keeps_up_alone():
             poses.append(tr.step(cloud(x, seq=i, t=i / 30)).dof)
         runs.append(np.array(poses))
     assert np.array_equal(runs[0], runs[1])
+
+
+def _switch_to_another(new_person: bool, flag: bool):
+    """Track pose_a for 4 frames, then the fusion sends another person 1.5 m away, turned (a
+    still cluster let go for one that moves): the tracker's initialisations after its first
+    frame, and the poses of the 3 frames."""
+    tr = Tracker(cfg(new_person=new_person), CAMS, subject=DIMS)
+    x = pose_a()
+    for i in range(4):
+        tr.step(cloud(x, seq=i, t=i / 30))
+    inits = tr.initialisations
+    y = rest_pose((-1.3, 0.5, STAND_Z), yaw=-1.2)
+    y[9] = y[13] = 0.9
+    y[17] = y[21] = 0.4
+    out = []
+    for k in range(3):
+        c = cloud(y, seq=4 + k, t=(4 + k) / 30)
+        if flag and k == 0:
+            c.extra["new_person"] = True
+        out.append((tr.step(c), tr.initialisations - inits))
+    return out, y
+
+
+def test_a_cluster_taken_afresh_is_searched_at_its_first_lost_frame():
+    """tracker.new_person: the first frame of a cluster the fusion took afresh
+    (extra["new_person"]) is lost to the track of the one before; the search runs in that
+    frame's finish (the next frame is tracked from it) instead of after lost_frames (3) lost
+    frames. Off, or without the flag, the cloud anchor pulls the old track onto the new person
+    in the second frame: it explains most of the points, so no search follows, and faces
+    the old track's way (0.9 m off)."""
+    out, y = _switch_to_another(True, True)
+    assert out[0][0].lost and out[0][1] == 1  # searched in the first frame's finish
+    assert all(not o[0].lost and marker_error(o[0], y).max() < 0.1 for o in out[1:])
+    for new_person, flag in ((False, True), (True, False)):
+        out, _ = _switch_to_another(new_person, flag)
+        assert [o[1] for o in out] == [0, 0, 0] and not out[2][0].lost
+        assert marker_error(out[2][0], y).max() > 0.5

@@ -49,6 +49,12 @@ class WalkingBackwards(Proposal):
         self._walk: deque = deque()  # (t, pelvis x, y) of the last window_s
         self._retry = -np.inf  # time before which the check waits
 
+    def restart(self) -> None:
+        """A new track (an initialisation): the pelvis's path starts again from its first pose;
+        the path of the track before it (another cluster, or the same person lost) would
+        otherwise be taken for its walk until it has left the window."""
+        self._walk.clear()
+
     def propose(self, h: Hypothesis, frame: TrackFrame) -> Candidate | None:
         """Record the pelvis; when the track walked backwards, start a heading race of ``h``
         against a search facing the way it went. Returns None: the race judges the search."""
