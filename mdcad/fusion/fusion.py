@@ -623,24 +623,25 @@ class Fusion:
             hold = cfg.hold_s > 0 and self._had_t is not None and 0 <= t - self._had_t <= cfg.hold_s
             if self._forget and not hold:  # reset() during a hold takes effect once it has run out
                 self.previous, self._forget = None, False
-            ahead = None
-            if cfg.search_motion and self.previous is not None and self._had_t is not None:
-                ahead = self.previous[:2] + self._velocity * max(0.0, t - self._seen_t)
             before = self.previous
-            people = select_people(clusters, previous=self.previous, centre=centre,
+            ahead = None
+            if cfg.search_motion and before is not None and self._seen_t is not None:
+                ahead = before[:2] + self._velocity * max(0.0, t - self._seen_t)
+            people = select_people(clusters, previous=before, centre=centre,
                                    search_radius=cfg.search_radius, max_people=max(cfg.max_people,
                                                                                    1 + cfg.candidates),
                                    hold=hold, ahead=ahead)  # fmt: skip
-            if cfg.search_motion:
-                self._track_motion(people[0] if people else None, ahead, t)
+            # the cluster sent before went on (within the search's reach), or was taken afresh
+            went_on = bool(people) and before is not None and segment_distance(
+                people[0].centroid[:2], before[:2], (ahead if ahead is not None else before)[:2]) <= cfg.search_radius
+            if cfg.search_motion and people:
+                self._track_motion(people[0], went_on, t)
             if people:
                 self._had_t = self._seen_t = t
             elif hold and any(c.person for c in clusters):
                 self.held += 1
                 extra["held"] = True
-            # taken afresh: not the continuation of the cluster sent before (tracker.new_person)
-            fresh = bool(people) and before is not None and segment_distance(
-                people[0].centroid[:2], before[:2], (ahead if ahead is not None else before)[:2]) > cfg.search_radius
+            fresh = bool(people) and before is not None and not went_on  # tracker.new_person
             if self.still is not None:
                 released = self.released
                 people = self._release_still(points, labels, clusters, people, t)
@@ -702,21 +703,17 @@ class Fusion:
         return PointCloud(points.astype(np.float32, copy=False), cam_ids.astype(np.uint8), float(t), int(seq),
                           tuple(names), miss, float(host_ts), extra, static=clutter)  # fmt: skip
 
-    def _track_motion(self, first, ahead, t) -> None:
+    def _track_motion(self, first, went_on: bool, t) -> None:
         """``fusion.search_motion``: the horizontal velocity of the person sent first, from the
-        centroids of the groups in which the same cluster went on (within ``search_radius`` of
-        the search segment), smoothed over about two groups and capped at ``search_max_speed``;
-        zero for a cluster newly taken."""
+        centroids of the groups in which the same cluster went on (``went_on``: within
+        ``search_radius`` of the search segment from ``self.previous``), smoothed over about two
+        groups and capped at ``search_max_speed``; zero for a cluster newly taken. Call before
+        ``self.previous`` moves to ``first``."""
         cfg = self.config
-        if first is None:
-            return
-        prev = self.previous
-        if prev is None or self._seen_t is None or t <= self._seen_t or \
-                segment_distance(first.centroid[:2], prev[:2], ahead[:2] if ahead is not None else prev[:2]) \
-                > cfg.search_radius:  # fmt: skip
+        if not went_on or self._seen_t is None or t <= self._seen_t:
             self._velocity = np.zeros(2)
             return
-        v = 0.5 * self._velocity + 0.5 * (first.centroid[:2] - prev[:2]) / (t - self._seen_t)
+        v = 0.5 * self._velocity + 0.5 * (first.centroid[:2] - self.previous[:2]) / (t - self._seen_t)
         speed = float(np.hypot(*v))
         self._velocity = v if speed <= cfg.search_max_speed else v * (cfg.search_max_speed / speed)
 

@@ -776,9 +776,9 @@ def _leaves_and_other(cams, cfg, back_at=None, reset_at=None):
 def test_hold_takes_no_other_cluster_for_the_person_for_hold_s():
     """fusion.hold_s: the person sent first vanishes (t = 0.5 s) and the only person-shaped
     cluster left is 1.8 m away (beyond search_radius). Off (0), the other is sent from the next
-    group on; with 0.5 s (the default is 2.0 s), the groups up to 0.5 s after the last that had the person (t = 0.4)
-    send no cluster, and from t = 1.0 the other is taken. A reset (the daemon's lost track)
-    inside the hold does not end it."""
+    group on; with 0.5 s (the default is 2.0 s), the groups up to 0.5 s after the last that had
+    the person (t = 0.4) send no cluster, and from t = 1.0 the other is taken. A reset (the
+    daemon's lost track) inside the hold does not end it."""
     cams = rig(2)
     off, ys, held = _leaves_and_other(cams, FusionConfig(hold_s=0.0))
     assert np.all(np.abs(ys[:5] + 0.8) < 0.15) and np.all(np.abs(ys[5:] - 0.9) < 0.15), ys
