@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import shlex
 import sys
 import time
@@ -182,7 +183,7 @@ def _dispatch(args, argv) -> int:
 def _summary(args, argv) -> int:
     import json
 
-    from mdeval.runner import mdcad_commit, summarise, write_summary
+    from mdeval.runner import mdcad_commit, summarise, world_clothing, write_summary
 
     out = Path(args.out)
     files = sorted((out / "runs").glob("*/result.json"))
@@ -193,6 +194,11 @@ def _summary(args, argv) -> int:
         r = json.loads(f.read_text())
         if r.get("seconds") is None:  # the length cap is in the run's name: <case>_<S>s__<config>
             r["seconds"] = float(f.parent.name.split("__")[0].rsplit("_", 1)[1].rstrip("s"))
+        if "clothing" not in r:  # a run from before the clothing was recorded: its world's
+            world = out / "worlds" / re.sub(r"_t\d+_(\d+(?:\.\d+)?s)$", r"_\1", f.parent.name.split("__")[0])
+            clothing = world_clothing(world)
+            if clothing is not None:
+                r["clothing"] = clothing
         results.append(r)
     cases = sorted({r["case"] for r in results})
     circ = [r["seconds"] for r in results if r["case"].startswith("circle_")]

@@ -22,6 +22,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from mdeval.errors import EXIT_FAILED, EvalError
 from mdeval.split import Case
@@ -76,6 +77,16 @@ def ensure_world(case: Case, out: Path, seconds: float, passers, mocap_dir) -> P
     return d
 
 
+def world_clothing(world: Path) -> str | None:
+    """The clothing of a rendered world's body (its ``simulation.yaml``), or None if unreadable."""
+    try:
+        meta = yaml.safe_load((Path(world) / "simulation.yaml").read_text(encoding="utf-8"))
+    except (OSError, yaml.YAMLError):
+        return None
+    value = meta.get("clothing") if isinstance(meta, dict) else None
+    return str(value) if value is not None else None
+
+
 def _mdcad(*args) -> list[str]:
     return [sys.executable, "-m", "mdcad", *args]
 
@@ -94,10 +105,18 @@ def track_case(case: Case, rec: Path, out: Path, cameras: int, subject: str, par
         "tracker_seed": case.tracker_seed,
         "body": case.body,
     }
+    clothing = world_clothing(rec)
+    if clothing is not None:
+        result["clothing"] = clothing
     if (run / "result.json").is_file():
         cached = json.loads((run / "result.json").read_text())
+        changed = "clothing" not in cached and clothing is not None
+        if changed:
+            cached["clothing"] = clothing  # a run from before the clothing was recorded
         if "views" not in cached and "error" not in cached and (run / "poses.jsonl").is_file():
             cached.update(_score(run, rec, cameras))  # a run scored before the view split: scored again
+            changed = True
+        if changed:
             (run / "result.json").write_text(json.dumps(cached, indent=1))
         return cached
     cmd = _mdcad(
@@ -256,11 +275,18 @@ def summarise(results: list[dict], meta: dict) -> dict:
         by_tseed.setdefault(r["config"], {}).setdefault(str(r["tracker_seed"]), []).append(r)
     seeds = {c: {s: _pooled(v) for s, v in d.items()} for c, d in by_tseed.items()}
     views = {c: _pooled_views([r for r in results if r["config"] == c]) for c in configs}
+    clothing = {}
+    for c in configs:
+        rows = [r for r in results if r["config"] == c and r.get("clothing")]
+        for kind in sorted({r["clothing"] for r in rows}):
+            mine = [r for r in rows if r["clothing"] == kind]
+            clothing.setdefault(c, {})[kind] = {**_pooled(mine), "every_camera": _pooled_views(mine)["all"]}
     return {
         "meta": meta,
         "configs": configs,
         "overall": overall,
         "by_view": views,
+        "by_clothing": clothing,
         "by_motion": motions,
         "by_tracker_seed": seeds,
         "runs": results,
@@ -318,6 +344,26 @@ def summary_markdown(s: dict) -> str:
                         f"| {c} | {names[cls]} | {100.0 * o['samples'] / total:.1f} | {_fmt(o['mean'])} | "
                         f"{_fmt(o['lt_0.10'], 1)} | {_fmt(o['ge_0.20'], 1)} | {_fmt(o['lost_pct'], 1)} |"
                     )
+    if s.get("by_clothing"):
+        lines += [
+            "",
+            "## By clothing (mdeval/body.py; the samples of every camera in view beside all of them)",
+            "",
+            "| configuration | clothing | runs | samples | mean [m] | < 0.10 m [%] | >= 0.20 m [%] "
+            "| lost [%] | every camera in view: samples, mean [m], < 0.10 m [%] |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        ]
+        for c, d in s["by_clothing"].items():
+            for kind, o in d.items():
+                if not o.get("runs"):
+                    continue
+                a = o["every_camera"]
+                seen = (f"{a['samples']}, {_fmt(a['mean'])}, {_fmt(a['lt_0.10'], 1)}" if a.get("samples")
+                        else "none")  # fmt: skip
+                lines.append(
+                    f"| {c} | {kind} | {o['runs']}{_failed(o)} | {o['samples']} | {_fmt(o['mean'])} | "
+                    f"{_fmt(o['lt_0.10'], 1)} | {_fmt(o['ge_0.20'], 1)} | {_fmt(o['lost_pct'], 1)} | {seen} |"
+                )
     if any(len(v) > 1 for v in s["by_tracker_seed"].values()):
         lines += [
             "",

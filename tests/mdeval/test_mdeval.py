@@ -392,3 +392,33 @@ def test_summary_command_reads_the_finished_runs(tmp_path):
     assert json.loads((tmp_path / "summary.json").read_text())["overall"]["c2_given"]["samples"] == 20
     r = _cli("summary", "--out", str(tmp_path / "none"))
     assert r.returncode == 2 and "no finished runs" in r.stderr
+
+
+def test_summary_splits_by_clothing_from_the_worlds(tmp_path):
+    """Runs without a recorded clothing take their world's (``worlds/<world>/simulation.yaml``);
+    the table pools each clothing's runs, all samples and those seen by every camera."""
+    base = {"config": "c2_given", "motion": "m", "tracker_seed": 101, "body": "drawn", "mean_all": 0.1,
+            "ge_0.20": 10.0, "lost_pct": 0.0}  # fmt: skip
+    rows = (("dataset-1_bow_happy_001_w9001_t101", "skirt", 10, 0.3, 20.0),
+            ("dataset-1_bye_angry_001_w9002_t101", "none", 30, 0.05, 90.0),
+            ("dataset-1_run_angry_001_w9003_t101", "none", 10, 0.09, 70.0))  # fmt: skip
+    for case, clothing, n, mean, lt in rows:
+        d = tmp_path / "runs" / f"{case}_6s__c2_given"
+        d.mkdir(parents=True)
+        views = {c: {"samples": 0} for c in ("some", "partly", "none")}
+        views["all"] = {"samples": n, "mean": mean, "lt_0.10": lt, "ge_0.20": 0.0, "lost_pct": 0.0}
+        (d / "result.json").write_text(json.dumps({**base, "case": case, "world_seed": 9001, "samples": n,
+                                                   "mean": mean, "lt_0.10": lt, "views": views}))  # fmt: skip
+        w = tmp_path / "worlds" / f"{case.rsplit('_t', 1)[0]}_6s"
+        w.mkdir(parents=True)
+        (w / "simulation.yaml").write_text(f"generator: mdeval\nclothing: {clothing}\n")
+    r = _cli("summary", "--out", str(tmp_path))
+    assert r.returncode == 0, r.stderr
+    by = json.loads((tmp_path / "summary.json").read_text())["by_clothing"]["c2_given"]
+    assert set(by) == {"skirt", "none"}
+    assert by["none"]["runs"] == 2 and by["none"]["samples"] == 40
+    assert by["none"]["mean"] == pytest.approx((0.05 * 30 + 0.09 * 10) / 40, abs=1e-4)
+    assert by["none"]["every_camera"]["lt_0.10"] == pytest.approx(85.0)
+    assert by["skirt"]["mean"] == pytest.approx(0.3)
+    md = (tmp_path / "summary.md").read_text()
+    assert "| c2_given | skirt | 1 | 10 | 0.300 | 20.0 |" in md and "| 40, 0.060, 85.0 |" in md
