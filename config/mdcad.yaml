@@ -257,6 +257,9 @@ tracker:                   # annealed partitioned particle filter (paper IV)
   #     min_span_s: 0.6    # ...seen over at least this long (s)
   #     retry_s: 3.0       # seconds between checks after a race
   #     race_frames: 5     # frames before the search may take over the track
+  #     escalate: 2.0      # a check again within repeat_s, no switch between: the last margin times this
+  #     repeat_s: 6.0      # (1: every race at the heading race's walk_cost_margin)
+  #     max_margin: 0.25   # the largest walking margin it reaches
   #   crossed_legs:        # legs that swapped sides are searched again on their own halves of the body
   #     enabled: true
   #     distance_m: 0.08   # the right ankle this far on the left of the left ankle...

@@ -166,7 +166,9 @@ class BackwardsConfig:
     """The walking-backwards check (``tracker.proposals.backwards``): a track whose pelvis went
     ``window_m`` within ``window_s`` (seen over at least ``min_span_s``) straight behind its
     heading (cosine below ``cos``) is raced against a search facing the way it went, which may
-    take over after ``race_frames`` frames; the next check waits ``retry_s`` seconds."""
+    take over after ``race_frames`` frames; the next check waits ``retry_s`` seconds. A check
+    that fires again within ``repeat_s`` of the last with no heading switch between races with
+    the last margin times ``escalate`` (1: never), at most ``max_margin``."""
 
     enabled: bool = True
     cos: float = -0.8
@@ -175,6 +177,9 @@ class BackwardsConfig:
     min_span_s: float = 0.6
     retry_s: float = 3.0
     race_frames: int = 5
+    escalate: float = 2.0
+    repeat_s: float = 6.0
+    max_margin: float = 0.25
 
     def __post_init__(self):
         _check("proposals.backwards", {
@@ -182,7 +187,9 @@ class BackwardsConfig:
             "window_s": (self.window_s > 0.0, "> 0"), "min_span_s": (0.0 <= self.min_span_s <= self.window_s,
                                                                      "in [0, window_s]"),
             "retry_s": (self.retry_s >= 0.0, ">= 0"),
-            "race_frames": (self.race_frames >= 0, ">= 0")})  # fmt: skip
+            "race_frames": (self.race_frames >= 0, ">= 0"), "escalate": (self.escalate >= 1.0, ">= 1"),
+            "repeat_s": (self.repeat_s >= 0.0, ">= 0"),
+            "max_margin": (self.max_margin >= 0.0, ">= 0")})  # fmt: skip
 
 
 @dataclass

@@ -10,7 +10,12 @@ went, and that search is offered to the heading race as its rival
 ``race_frames`` frames (a fresh search fits its first frames better than a track does, it is
 a wider search, whichever way it faces): the heading that walks forwards wins unless its fit
 is worse by more than the race's ``walk_cost_margin``, so someone who really walks backwards
-stays so. After a race, the check waits ``retry_s`` seconds.
+stays so. After a race, the check waits ``retry_s`` seconds. Each check that fires again while
+the track has kept its heading since the last (no switch, within ``repeat_s`` of it) is more
+evidence that the track, not the person, faces backwards: its race's margin is the last one
+times ``escalate`` (at most ``max_margin``); a switch, or ``repeat_s`` without a check, starts
+again from ``walk_cost_margin``. A track that began the wrong way round under little work (the
+daemon's anytime levels: a search of 100 particles fits worse than a track) stays so otherwise.
 """
 
 from __future__ import annotations
@@ -48,12 +53,14 @@ class WalkingBackwards(Proposal):
         self.searches = 0
         self._walk: deque = deque()  # (t, pelvis x, y) of the last window_s
         self._retry = -np.inf  # time before which the check waits
+        self._last = None  # (time, race switches, margin) of the last check that fired
 
     def restart(self) -> None:
         """A new track (an initialisation): the pelvis's path starts again from its first pose;
         the path of the track before it (another cluster, or the same person lost) would
         otherwise be taken for its walk until it has left the window."""
         self._walk.clear()
+        self._last = None
 
     def propose(self, h: Hypothesis, frame: TrackFrame) -> Candidate | None:
         """Record the pelvis; when the track walked backwards, start a heading race of ``h``
@@ -74,9 +81,20 @@ class WalkingBackwards(Proposal):
         heading = float(np.arctan2(step[1], step[0]))
         found = self.search(frame, heading)
         self.searches += 1
-        self.race.start(found, h.x[:2].copy(), min_frames=c.race_frames)
+        base = self.race.config.walk_cost_margin
+        margin = base
+        if self._last is not None:
+            when, switches, last = self._last
+            if t - when <= c.repeat_s and self.race.switches == switches:
+                margin = min(max(last, base) * c.escalate, max(c.max_margin, base))
+        self._last = (t, self.race.switches, margin)
+        # escalate 1: the race as before the escalation (the heading race's own margin, raced on
+        # after a switch)
+        self.race.start(found, h.x[:2].copy(), min_frames=c.race_frames,
+                        walk_margin=margin if c.escalate > 1.0 else None)  # fmt: skip
         hist.clear()
         self._retry = t + c.retry_s
         log.info("frame %d: the track walked backwards for %.2f m; racing it against a search facing "
-                 "%.0f deg", frame.index, dist, np.degrees(heading))  # fmt: skip
+                 "%.0f deg (walking margin %.2f)", frame.index, dist, np.degrees(heading),
+                 margin if c.escalate > 1.0 else base)  # fmt: skip
         return None

@@ -45,6 +45,7 @@ class Race:
     cost: list | None = None
     feet: list | None = None
     faces: tuple | None = None  # (main, rival) face the cameras, this frame (FacingCue)
+    walk_margin: float | None = None  # the walking evidence's margin (None: walk_cost_margin)
 
     def __post_init__(self):
         if self.cost is None:
@@ -82,9 +83,12 @@ class HeadingRace(Proposal):
     def active(self) -> bool:
         return self.current is not None
 
-    def start(self, rival: Hypothesis, start: np.ndarray, min_frames: int = 0) -> None:
-        """Race ``rival`` against the track from now on (``start``: the track's pelvis)."""
-        self.current = Race(rival, np.array(start, dtype=np.float64, copy=True), min_frames)
+    def start(self, rival: Hypothesis, start: np.ndarray, min_frames: int = 0,
+              walk_margin: float | None = None) -> None:  # fmt: skip
+        """Race ``rival`` against the track from now on (``start``: the track's pelvis;
+        ``walk_margin``: the walking evidence's margin in this race, None: ``walk_cost_margin``)."""
+        self.current = Race(rival, np.array(start, dtype=np.float64, copy=True), min_frames,
+                            walk_margin=walk_margin)  # fmt: skip
 
     def offer(self, hyps: list[tuple[float, Hypothesis]], main: Hypothesis) -> None:
         """After an initialisation that keeps ``main`` (``hyps``: its hypotheses, best first):
@@ -157,6 +161,12 @@ class HeadingRace(Proposal):
             if race.feet is not None:
                 race.feet[0:2] = race.feet[1::-1]
             self.switches += 1
+            if race.walk_margin is not None:
+                # the walking-backwards check's race is decided: the heading that walks forwards
+                # is kept (raced on, the summed costs of the fresh search's first frames could
+                # turn it back before its own walking evidence counts)
+                self.current = None
+                return main
         if race.frames >= filt.config.verify_frames:
             self.current = None
         return main
@@ -189,7 +199,8 @@ class HeadingRace(Proposal):
             # walking tells the heading only along it: a side step has a small forwards part
             # for one heading or the other, whichever way the person faces
             if max(abs(f) for f in facing) >= c.walk_along_cos:
-                walked = by_evidence(facing[0] < 0 < facing[1], facing[1] < 0 < facing[0], c.walk_cost_margin)
+                margin = c.walk_cost_margin if race.walk_margin is None else race.walk_margin
+                walked = by_evidence(facing[0] < 0 < facing[1], facing[1] < 0 < facing[0], margin)
                 if walked is not None:
                     return walked
         stood = self.feet.vote(race, by_evidence)
