@@ -76,3 +76,9 @@ looked_at:
   - item: dataset-2_wave-right-hand_exhausted_001_w9005_t101
     date: "2026-12-23"
     reason: the same run and the same change as the item above
+  - item: dataset-1_walk-back_happy_001_w9007_t101
+    date: "2026-12-24"
+    reason: >-
+      its figure at 3269005 (the walking-backwards check's escalation, 0.310 -> 0.485 m) was read
+      case by case when the test part was reported; the default decided on the development part
+      was kept
