@@ -14,8 +14,9 @@ stays so. After a race, the check waits ``retry_s`` seconds. Each check that fir
 the track has kept its heading since the last (no switch, within ``repeat_s`` of it) is more
 evidence that the track, not the person, faces backwards: its race's margin is the last one
 times ``escalate`` (at most ``max_margin``); a switch, or ``repeat_s`` without a check, starts
-again from ``walk_cost_margin``. A track that began the wrong way round under little work (the
-daemon's anytime levels: a search of 100 particles fits worse than a track) stays so otherwise.
+again from ``walk_cost_margin``. Without it, a track that began the wrong way round under
+little work (the daemon's least anytime level, 100 particles and 1 layer) was raced every
+``retry_s`` for a whole 30 s run and never switched (``tools/load.py``).
 """
 
 from __future__ import annotations
@@ -88,13 +89,13 @@ class WalkingBackwards(Proposal):
             if t - when <= c.repeat_s and self.race.switches == switches:
                 margin = min(max(last, base) * c.escalate, max(c.max_margin, base))
         self._last = (t, self.race.switches, margin)
-        # escalate 1: the race as before the escalation (the heading race's own margin, raced on
-        # after a switch)
+        # escalate 1 (margin stays walk_cost_margin): the race as before the escalation, with the
+        # heading race's own margin and raced on after a switch
         self.race.start(found, h.x[:2].copy(), min_frames=c.race_frames,
                         walk_margin=margin if c.escalate > 1.0 else None)  # fmt: skip
         hist.clear()
         self._retry = t + c.retry_s
         log.info("frame %d: the track walked backwards for %.2f m; racing it against a search facing "
                  "%.0f deg (walking margin %.2f)", frame.index, dist, np.degrees(heading),
-                 margin if c.escalate > 1.0 else base)  # fmt: skip
+                 margin)  # fmt: skip
         return None
