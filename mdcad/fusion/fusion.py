@@ -184,6 +184,9 @@ class FusionConfig:
     view_rescue: float = 0.30  # points outside a view within this of the person's box, joined to it, stay
     view_follow_s: float = 0.5  # the rescue follows the person out of the common view: this long after a
     #                             cloud, the readings outside within its box (grown by view_rescue) stay
+    # ...and with no person left in the common view, the cluster there nearest the last cloud's
+    # centre is the person (False: the largest, which took a shelf the person walked past)
+    follow_nearest: bool = True
     floor_fit: bool = True  # fit the floor plane to the cloud and crop floor_height above it, not above z = 0
     floor_fit_every: int = 15  # groups between two fits (the first group is fitted)
     floor_fit_band: float = 0.12  # the fit uses the points within this of the current floor plane
@@ -264,7 +267,7 @@ class FusionConfig:
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0 \
                     or (positive and v == 0):  # fmt: skip
                 bad(key, f"must be a {'positive' if positive else 'non-negative'} number, got {v!r}")
-        for key in ("person_cut_view", "still_release", "search_motion"):
+        for key in ("person_cut_view", "still_release", "search_motion", "follow_nearest"):
             if not isinstance(getattr(self, key), bool):
                 bad(key, f"must be true or false, got {getattr(self, key)!r}")
         for key in ("still_max", "moving_min"):
@@ -340,7 +343,8 @@ class Fusion:
         for cam in cameras:
             self.set_camera(cam)
         self.previous: np.ndarray | None = None  # (3,) last person centroid
-        self._last_box: tuple[np.ndarray, np.ndarray, float] | None = None  # the last cloud's (lo, hi, t)
+        # the last cloud's (lo, hi, t, centroid)
+        self._last_box: tuple[np.ndarray, np.ndarray, float, np.ndarray] | None = None
         self._follow: np.ndarray | None = None  # set by follow(): the cluster the tracker took instead
         self._had_t: float | None = None  # the last group with a person sent first (hold_s)
         self._forget = False  # reset() during a hold: forget the position once it has run out
@@ -669,7 +673,7 @@ class Fusion:
             points, cam_ids, pixels = points[keep], cam_ids[keep], pixels[keep]
         last = self._last_box if self._follows(t) else None
         if cfg.segment and outside and (len(points) or last is not None):
-            more = self._rescue(points, outside, last)
+            more = self._rescue(points, outside, last, t)
             if more is not None:
                 extra["rescued"] = int(len(more[0]))
                 if not len(points):
@@ -682,7 +686,8 @@ class Fusion:
                 pixels = np.concatenate([pixels, more[2]])
         if cfg.segment and cfg.view_follow_s > 0 and len(points) >= cfg.min_cluster_points:
             cols = points.T
-            self._last_box = (cols.min(axis=1).astype(np.float64), cols.max(axis=1).astype(np.float64), t)
+            self._last_box = (cols.min(axis=1).astype(np.float64), cols.max(axis=1).astype(np.float64), t,
+                              cols.mean(axis=1).astype(np.float64))
         clutter = None if self.static is None else self.static.lookup(points, t)
         # Ids index the contributing cameras; drop cameras left without a point after segmentation.
         present = np.unique(cam_ids)
@@ -847,18 +852,18 @@ class Fusion:
         c = self.config
         return c.view_follow_s > 0 and self._last_box is not None and 0 <= t - self._last_box[2] <= c.view_follow_s
 
-    def _rescue(self, person: np.ndarray, outside: list,
-                last: tuple | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:  # fmt: skip
+    def _rescue(self, person: np.ndarray, outside: list, last: tuple | None = None,
+                t: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         """The readings outside another camera's view that belong to the person: within
         ``view_rescue`` (horizontally; at any height) of the box of the person's points
         ``person`` and connected to them (Euclidean clusters of ``cluster_tolerance``).
 
-        ``last``: the last cloud's box ``(lo, hi, t)`` (``view_follow_s``), joined to the person's
-        box: someone walking out of the common view keeps the part of the body that only one
-        camera still sees. With no person's points (all of them left it), the largest cluster of
-        the readings within the last box (at least ``min_cluster_points``, at most
-        ``person_max_width`` across horizontally) is the person; each such cloud renews the box,
-        and the width keeps a wall beside the exit from growing the box by ``view_rescue`` a frame.
+        ``last``: the last cloud's box and centroid ``(lo, hi, t, centroid)`` (``view_follow_s``),
+        joined to the person's box: someone walking out of the common view keeps the part of the
+        body that only one camera still sees. With no person's points (all of them left it), a
+        person-sized cluster of the readings within the last box is the person
+        (:meth:`_followed_cluster`; ``t``: this group's time); each such cloud renews the box,
+        and the size keeps a wall beside the exit from growing the box by ``view_rescue`` a frame.
 
         The working-volume test removes the room, but also what of the person one camera
         sees and another cannot: the feet and head of someone near a camera, whose view cuts
@@ -919,17 +924,49 @@ class Fusion:
             joined = np.isin(labels[len(person):], np.unique(labels[: len(person)]))
         else:
             labels, count = euclidean_clusters(cand, cfg.cluster_tolerance, 1)
-            sizes = np.bincount(labels, minlength=count)
-            big = int(np.argmax(sizes)) if len(sizes) else -1
-            if big < 0 or sizes[big] < cfg.min_cluster_points:
+            joined = self._followed_cluster(cand, labels, count, last, t)
+            if joined is None:
                 return None
-            joined = labels == big
-            span = np.ptp(cand[joined][:, :2], axis=0)
-            if float(np.hypot(*span)) > cfg.person_max_width:
-                return None  # wider than a person (a wall beside the exit): the follow ends here
         if not joined.any():
             return None
         return cand[joined], np.concatenate(got_i)[joined], np.concatenate(got_x)[joined]
+
+    def _followed_cluster(self, cand: np.ndarray, labels: np.ndarray, count: int, last: tuple,
+                          t: float | None = None) -> np.ndarray | None:
+        """The person's points among the rescue's clusters ``labels`` (of ``cand``, ``count``
+        clusters, largest first) once no point of them is left in the common view: with
+        ``follow_nearest``, of the clusters of at least ``min_cluster_points``, at most
+        ``person_max_width`` across and ``person_max_height`` tall (a wall's strip within the
+        box is neither) whose top reaches ``person_min_height`` (a leg cut off is not the
+        person), the one whose centroid lies nearest (horizontally) the last cloud's, if within
+        ``search_radius`` plus ``search_max_speed`` times the time since it (``t``; a passer-by
+        further off is not the person who walked out of the view);
+        else the largest, unless it is wider (a wall beside the exit: the follow ends). A mask
+        of ``cand``, or None."""
+        cfg = self.config
+        sizes = np.bincount(labels[labels >= 0], minlength=count)
+        age = 0.0 if t is None else max(0.0, t - last[2])
+        reach = cfg.search_radius + cfg.search_max_speed * age
+        best, best_d = None, np.inf
+        for k in range(count):
+            if sizes[k] < cfg.min_cluster_points:
+                break  # the clusters come largest first
+            mask = labels == k
+            pts = cand[mask]
+            span = np.ptp(pts[:, :2], axis=0)
+            if float(np.hypot(*span)) > cfg.person_max_width:
+                if not cfg.follow_nearest:
+                    return None
+                continue
+            if cfg.follow_nearest and (float(np.ptp(pts[:, 2])) > cfg.person_max_height
+                                       or float(pts[:, 2].max()) < cfg.person_min_height):
+                continue
+            if not cfg.follow_nearest:
+                return mask
+            d = float(np.hypot(*(pts[:, :2].mean(axis=0) - last[3][:2])))
+            if d < best_d and d <= reach:
+                best, best_d = mask, d
+        return best
 
     def fuse_group(self, group, return_pixels: bool = False) -> PointCloud:
         """Fuse a :class:`~mdcad.fusion.grouping.FrameGroup` (its ``t``, ``seq``, ``missing``)."""

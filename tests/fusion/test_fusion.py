@@ -585,12 +585,13 @@ def test_the_rescue_follows_a_person_out_of_the_common_view():
     assert np.linalg.norm(np.median(on.points[:, :2], axis=0) - path[-1]) < 0.2
 
 
-def test_the_follow_takes_no_wall_wider_than_a_person():
-    """With no person left in the common view the follow takes the largest cluster within the last
-    box; a wall there is no person once it is wider than ``person_max_width``, so the box, which each
-    followed cloud renews, cannot creep along a wall frame after frame."""
+def test_the_follow_takes_no_wall_wider_or_taller_than_a_person():
+    """With no person left in the common view the follow takes a cluster within the last box; a
+    wall there is no person once it is wider than ``person_max_width`` or taller than
+    ``person_max_height``, so the box, which each followed cloud renews, cannot creep along a wall
+    frame after frame."""
     cams = rig(2)
-    fusion = Fusion(cams, FusionConfig())
+    fusion = Fusion(cams, FusionConfig(follow_nearest=False))
     outside = []
     for i, c in enumerate(cams):
         out: list = []
@@ -600,11 +601,15 @@ def test_the_follow_takes_no_wall_wider_than_a_person():
     none = np.zeros((0, 3), np.float32)
 
     def box(half_y):  # a box against the wall at x = ROOM, behind cam0: only cam1 sees it
-        return np.array([ROOM - 0.3, -half_y, 0.1]), np.array([ROOM, half_y, 1.9]), 0.0
+        lo, hi = np.array([ROOM - 0.3, -half_y, 0.1]), np.array([ROOM, half_y, 1.9])
+        return lo, hi, 0.0, 0.5 * (lo + hi)
 
-    narrow = fusion._rescue(none, outside, box(0.5))  # a wall piece 1.6 m across: taken (a limit)
-    assert narrow is not None and np.ptp(narrow[0][:, 1]) < 1.7
+    narrow = fusion._rescue(none, outside, box(0.5))  # the largest: a wall piece 1.6 m across, taken
+    assert narrow is not None and np.ptp(narrow[0][:, 1]) < 1.7 and np.ptp(narrow[0][:, 2]) > 2.4
     assert fusion._rescue(none, outside, box(1.0)) is None  # 2.6 m across: not a person
+    # follow_nearest (the default): the piece is taller than anyone (the rescue looks up to 1 m
+    # above the box), and no cluster there is the person
+    assert Fusion(cams, FusionConfig())._rescue(none, outside, box(0.5)) is None
 
 
 def test_the_rescue_adds_nothing_when_every_camera_sees_the_person(scene2):
@@ -874,3 +879,38 @@ def test_a_cluster_taken_afresh_is_flagged_new_person():
         depths = {c.name: render(c, people=people, table=False)[0] for c in cams}
         flags.append(bool(fusion.fuse(depths, t=t, seq=i).extra.get("new_person")))
     assert flags == [False] * 10 + [True] + [False] * 4, flags  # t = 1.0: the other, after the hold
+
+
+def test_follow_takes_the_cluster_nearest_the_last_cloud_not_the_largest(scene2):
+    """Out of the common view (no person's points left there) the rescue's cluster nearest the
+    last cloud is the person: a shelf the person walks past has more points, a wall's strip
+    within the box is taller than anyone, a leg cut off reaches too low (``follow_nearest``)."""
+    cams, _, _ = scene2
+    rng = np.random.default_rng(11)
+    person = rng.uniform([-0.2, -0.2, 0.0], [0.2, 0.2, 1.75], (1500, 3)) + [1.5, 1.4, 0]
+    shelf = rng.uniform([-0.2, -0.3, 0.0], [0.2, 0.3, 1.9], (4000, 3)) + [2.3, 1.4, 0]
+    wall = rng.uniform([-0.01, -0.4, 0.0], [0.01, 0.4, 2.8], (6000, 3)) + [1.0, 1.4, 0]
+    leg = rng.uniform([-0.06, -0.06, 0.0], [0.06, 0.06, 0.5], (60, 3)) + [1.45, 1.95, 0]
+    cand = np.concatenate([shelf, wall, person, leg]).astype(np.float32)
+    labels, count = euclidean_clusters(cand, 0.1, 1)
+    assert count == 4
+    last = (np.array([1.2, 1.1, 0.0]), np.array([1.6, 1.5, 1.7]), 0.0, np.array([1.45, 1.35, 0.9]))
+    mask = Fusion(cams, FusionConfig())._followed_cluster(cand, labels, count, last)
+    assert mask is not None and mask.sum() == 1500
+    np.testing.assert_allclose(cand[mask].mean(axis=0)[:2], [1.5, 1.4], atol=0.05)
+    # the previous rule: the largest cluster, and none when it is wider than a person
+    old = Fusion(cams, FusionConfig(follow_nearest=False))
+    largest = old._followed_cluster(cand, labels, count, last)
+    assert largest is not None and largest.sum() == 6000  # the wall's strip, taken for the person
+    only_person_and_shelf = np.concatenate([shelf, person]).astype(np.float32)
+    labels2, count2 = euclidean_clusters(only_person_and_shelf, 0.1, 1)
+    got = old._followed_cluster(only_person_and_shelf, labels2, count2, last)
+    assert got is not None and got.sum() == 4000  # the shelf
+    with pytest.raises(ValueError, match="fusion.follow_nearest"):
+        FusionConfig(follow_nearest=1)
+    # a cluster beyond search_radius + search_max_speed x the time since the last cloud is
+    # someone else (a passer-by), even when it is the only one
+    far = (person + [1.0, 0.0, 0.0]).astype(np.float32)
+    lf, cf = euclidean_clusters(far, 0.1, 1)
+    assert Fusion(cams, FusionConfig())._followed_cluster(far, lf, cf, last, t=0.1) is None  # 1 m > 0.9
+    assert Fusion(cams, FusionConfig())._followed_cluster(far, lf, cf, last, t=0.2).sum() == 1500  # < 1.3
