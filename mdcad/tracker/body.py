@@ -18,7 +18,7 @@ import numpy as np
 
 from mdcad.model.subject import BodyDimensions
 
-__all__ = ["estimate_height", "dimensions_from_height", "HeightEstimator"]
+__all__ = ["estimate_height", "dimensions_from_height", "HeightEstimator", "HEIGHT_RANGE"]
 
 #: Kinect-class sensors miss the top of the hair by about this much.
 HEAD_TOP_MARGIN = 0.015
@@ -31,20 +31,32 @@ def estimate_height(points: np.ndarray) -> float:
     return float(np.percentile(points[:, 2], 99.7)) + HEAD_TOP_MARGIN
 
 
+#: The adult heights (m) an estimate is clipped to.
+HEIGHT_RANGE = (1.2, 2.2)
+
+
 def dimensions_from_height(height: float) -> BodyDimensions:
-    return BodyDimensions.standard(float(np.clip(height, 1.2, 2.2)))
+    return BodyDimensions.standard(float(np.clip(height, *HEIGHT_RANGE)))
 
 
 class HeightEstimator:
-    """Collects per-frame height estimates and reports their median."""
+    """Collects per-frame height estimates and reports their median. ``in_range``: a frame
+    whose estimate lies outside :data:`HEIGHT_RANGE` is not counted (the cloud was not a
+    standing adult: a chair, a table, a wall joined to the person); ``rejected`` counts them."""
 
-    def __init__(self, frames: int = 10):
+    def __init__(self, frames: int = 10, in_range: bool = False):
         self.frames = frames
+        self.in_range = in_range
         self.values: list[float] = []
+        self.rejected = 0
 
     def add(self, points: np.ndarray) -> None:
         if len(points) >= 20:
-            self.values.append(estimate_height(points))
+            h = estimate_height(points)
+            if self.in_range and not HEIGHT_RANGE[0] <= h <= HEIGHT_RANGE[1]:
+                self.rejected += 1
+                return
+            self.values.append(h)
 
     @property
     def ready(self) -> bool:

@@ -52,6 +52,10 @@ class FilterConfig:
         the prediction and the cloud anchor bridging the gap).
     max_speed, max_angular_speed: bounds of the constant-velocity prediction (m/s, rad/s).
     height_frames: frames over which the height of a subject without subject.yaml is estimated.
+    height_in_range: only frames whose cloud's top lies within the adult range the estimate is
+        clipped to (1.2-2.2 m) count among them: a chair, a table or a wall the cloud held
+        while the person was not yet in the common view is no person's height (False: every
+        frame with points counts).
     min_limb_points: a tracked limb with fewer points near its previous bones keeps its estimate.
     torso_prior: half-widths of an initialisation's uniform torso prior around its candidate
         (x, y, z in m; yaw, pitch, roll in rad); the first layer's noise is a third of them.
@@ -74,6 +78,7 @@ class FilterConfig:
     max_speed: float = 4.0
     max_angular_speed: float = 15.0
     height_frames: int = 15
+    height_in_range: bool = True
     min_limb_points: int = 5
     torso_prior: list = field(default_factory=lambda: [0.12, 0.12, 0.08, 0.45, 0.3, 0.2])
     refine_passes: int = 2

@@ -96,7 +96,7 @@ class Tracker:
         self.race = HeadingRace(p.heading, self.filter, self.feet, self.redetect, self.initialiser.facing,
                                 self.facing)  # fmt: skip
         self.backwards = WalkingBackwards(p.backwards, self.race, self.initialiser.facing)
-        self._heights = HeightEstimator(cfg.filter.height_frames)
+        self._heights = HeightEstimator(cfg.filter.height_frames, cfg.filter.height_in_range)
         self.body_report: dict = {"source": "subject.yaml" if subject else "pending"}
         self.h: Hypothesis | None = None
         self.low = 0
@@ -394,7 +394,8 @@ class Tracker:
             log.info("initialised on another cluster (explained %.2f against %.2f of the first)",
                      scores[best], scores[0])  # fmt: skip
             if not self.subject_given and not self._heights.ready:  # the heights seen were another's
-                self._heights = HeightEstimator(self.config.filter.height_frames)
+                self._heights = HeightEstimator(self.config.filter.height_frames,
+                                                self.config.filter.height_in_range)
             self._adopt(clouds[best])
         return clouds[best][0], clouds[best][1], scores[best]
 
