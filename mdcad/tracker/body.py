@@ -1,13 +1,13 @@
 """Body-dimension estimation from the first frames when no ``subject.yaml`` is given.
 
-The paper leaves the subject's parameters theta to manual calibration or "automatic
-shape fitting" (III-B). mdcad estimates the height from the fused cloud of a standing
-person: the top of the head is the highest point (the floor is z = 0 in the world frame),
-taken as a high percentile, first from one frame and then as the median over several frames
-so one noisy point does not decide; with ``in_range`` only frames whose top an adult could have
-count (a chair or a wall the cloud held before the person came into view does not). All dimensions then follow from the standard adult
-proportions (``mdcad.model.subject.RATIOS``), and the shape model's radii scale with the
-height (``mdcad.model.shape.ShapeModel.from_dimensions``).
+The paper leaves the subject's parameters theta to manual calibration or "automatic shape
+fitting" (III-B). mdcad estimates the height from the fused cloud of a standing person: the top
+of the head is the highest point (the floor is z = 0 in the world frame), taken as a high
+percentile, first from one frame and then as the median over several frames so one noisy point
+does not decide; with ``in_range`` only frames whose top an adult could have count (a chair or a
+wall the cloud held before the person came into view does not). All dimensions then follow from
+the standard adult proportions (``mdcad.model.subject.RATIOS``), and the shape model's radii
+scale with the height (``mdcad.model.shape.ShapeModel.from_dimensions``).
 
 Fitting the radii to the person's girth was tried and is not done (``CHANGELOG.md``, tracking
 history; ``docs/tracking.md``, "What limits it").
