@@ -155,6 +155,8 @@ fusion:                    # depth -> one segmented person cloud in the world fr
   # view_rescue: 0.30      # points outside a camera's view within this of the person, joined to them, stay (0 = off)
   # view_follow_s: 0.5     # the rescue follows the person out of the common view: this long after a cloud, the
   #                        # readings within its box (grown by view_rescue) stay, one camera's view of the person (0 = off)
+  # follow_nearest: true   # ...and with no person left in the common view, the person-sized cluster nearest the
+  #                        # last cloud is the person (false: the largest, none when wider than a person)
   # floor_fit: true        # fit the floor plane (RANSAC) and crop floor_height above it, not above z = 0
   # floor_fit_every: 15    # groups between two floor fits
   # floor_fit_band: 0.12   # a fit uses the points within this of the current floor plane
@@ -226,6 +228,7 @@ tracker:                   # annealed partitioned particle filter (paper IV)
   #   max_speed: 4.0       # bound of the constant-velocity prediction (m/s)...
   #   max_angular_speed: 15.0  # ...and of its angles (rad/s)
   #   height_frames: 15    # frames over which the height of a subject without subject.yaml is estimated
+  #   height_in_range: true  # only frames whose cloud top lies within 1.2-2.2 m count among them
   #   min_limb_points: 5   # a tracked limb with fewer points near its previous bones keeps its estimate
   #   torso_prior: [0.12, 0.12, 0.08, 0.45, 0.3, 0.2]  # initial torso search box (+-m x y z, +-rad yaw pitch roll)
   #   refine_passes: 2     # passes of the filter after each heading's coarse initial search
