@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import re
 import shlex
 import sys
 import time
@@ -195,8 +194,7 @@ def _summary(args, argv) -> int:
         if r.get("seconds") is None:  # the length cap is in the run's name: <case>_<S>s__<config>
             r["seconds"] = float(f.parent.name.split("__")[0].rsplit("_", 1)[1].rstrip("s"))
         if "clothing" not in r:  # a run from before the clothing was recorded: its world's
-            world = out / "worlds" / re.sub(r"_t\d+_(\d+(?:\.\d+)?s)$", r"_\1", f.parent.name.split("__")[0])
-            clothing = world_clothing(world)
+            clothing = world_clothing(out / "worlds" / f"{r['case'].rsplit('_t', 1)[0]}_{r['seconds']:g}s")
             if clothing is not None:
                 r["clothing"] = clothing
         results.append(r)

@@ -944,29 +944,23 @@ class Fusion:
         else the largest, unless it is wider (a wall beside the exit: the follow ends). A mask
         of ``cand``, or None."""
         cfg = self.config
-        sizes = np.bincount(labels[labels >= 0], minlength=count)
+        clusters = describe_clusters(cand, labels, count, min_points=cfg.min_cluster_points)  # largest first
+        if not cfg.follow_nearest:
+            if not clusters or float(np.hypot(*(clusters[0].hi - clusters[0].lo)[:2])) > cfg.person_max_width:
+                return None
+            return labels == clusters[0].label
         age = 0.0 if t is None else max(0.0, t - last[2])
         reach = cfg.search_radius + cfg.search_max_speed * age
         best, best_d = None, np.inf
-        for k in range(count):
-            if sizes[k] < cfg.min_cluster_points:
-                break  # the clusters come largest first
-            mask = labels == k
-            pts = cand[mask]
-            span = np.ptp(pts[:, :2], axis=0)
-            if float(np.hypot(*span)) > cfg.person_max_width:
-                if not cfg.follow_nearest:
-                    return None
+        for c in clusters:
+            extent = c.hi - c.lo
+            wide = float(np.hypot(*extent[:2])) > cfg.person_max_width
+            if wide or float(extent[2]) > cfg.person_max_height or float(c.hi[2]) < cfg.person_min_height:
                 continue
-            if cfg.follow_nearest and (float(np.ptp(pts[:, 2])) > cfg.person_max_height
-                                       or float(pts[:, 2].max()) < cfg.person_min_height):
-                continue
-            if not cfg.follow_nearest:
-                return mask
-            d = float(np.hypot(*(pts[:, :2].mean(axis=0) - last[3][:2])))
+            d = float(np.hypot(*(c.centroid[:2] - last[3][:2])))
             if d < best_d and d <= reach:
-                best, best_d = mask, d
-        return best
+                best, best_d = c, d
+        return None if best is None else labels == best.label
 
     def fuse_group(self, group, return_pixels: bool = False) -> PointCloud:
         """Fuse a :class:`~mdcad.fusion.grouping.FrameGroup` (its ``t``, ``seq``, ``missing``)."""

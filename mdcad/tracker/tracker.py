@@ -30,7 +30,7 @@ from mdcad.model.kinematics import forward_kinematics
 from mdcad.model.shape import ShapeModel
 from mdcad.model.subject import BodyDimensions
 from mdcad.tracker.apf import NormalPool
-from mdcad.tracker.body import HeightEstimator, dimensions_from_height, estimate_height
+from mdcad.tracker.body import HEIGHT_RANGE, HeightEstimator, dimensions_from_height, estimate_height
 from mdcad.tracker.bodyfit import BodyFit
 from mdcad.tracker.config import TrackerConfig
 from mdcad.tracker.filter import LIMBS, PartitionedFilter, make_likelihood
@@ -96,7 +96,7 @@ class Tracker:
         self.race = HeadingRace(p.heading, self.filter, self.feet, self.redetect, self.initialiser.facing,
                                 self.facing)  # fmt: skip
         self.backwards = WalkingBackwards(p.backwards, self.race, self.initialiser.facing)
-        self._heights = HeightEstimator(cfg.filter.height_frames, cfg.filter.height_in_range)
+        self._heights = self._height_estimator()
         self.body_report: dict = {"source": "subject.yaml" if subject else "pending"}
         self.h: Hypothesis | None = None
         self.low = 0
@@ -394,8 +394,7 @@ class Tracker:
             log.info("initialised on another cluster (explained %.2f against %.2f of the first)",
                      scores[best], scores[0])  # fmt: skip
             if not self.subject_given and not self._heights.ready:  # the heights seen were another's
-                self._heights = HeightEstimator(self.config.filter.height_frames,
-                                                self.config.filter.height_in_range)
+                self._heights = self._height_estimator()
             self._adopt(clouds[best])
         return clouds[best][0], clouds[best][1], scores[best]
 
@@ -410,6 +409,10 @@ class Tracker:
         """Add the time since ``t_start`` outside likelihood calls to ``timing["filter"]``."""
         total = time.perf_counter() - t_start
         self.timing["filter"] += total - (self.timing["likelihood"] - lik_before)
+
+    def _height_estimator(self) -> HeightEstimator:
+        f = self.config.filter
+        return HeightEstimator(f.height_frames, f.height_in_range)
 
     def _use_dims(self, dims: BodyDimensions) -> None:
         """Track with ``dims`` (``subject.yaml`` or estimated from the height): with
@@ -447,8 +450,9 @@ class Tracker:
                     self._use_dims(dims)
                 self.body_report = {"source": "estimated", "frames": len(self._heights.values),
                                     **self.dims.as_dict()}  # fmt: skip
-                log.info("body dimensions estimated over %d frames: height %.3f m",
-                         len(self._heights.values), self.dims.height)
+                log.info("body dimensions estimated over %d frames: height %.3f m (%d frames with a top "
+                         "outside %.1f-%.1f m not counted)", len(self._heights.values), self.dims.height,
+                         self._heights.rejected, *HEIGHT_RANGE)  # fmt: skip
 
     def _output(self, cloud: PointCloud, pts, lost: bool, score: float) -> PoseEstimate:
         if self.h is None:
