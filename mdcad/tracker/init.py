@@ -114,7 +114,8 @@ class Initialiser:
                 c = self.unseen.propose(h, frame)
                 if c is not None:
                     h = c.hypothesis  # out of view: nothing to judge it by (see UnseenLimbs)
-            total = -float(filt.costs(h.x).min(axis=0).sum())
+            h.W = filt.fk(h.x).world_to_part()[0]
+            total = -filt.cost(h)  # with a loose garment's points held (tracker.garment)
             hyps.append((total, Hypothesis(h.x.copy(), {k: v.copy() for k, v in h.particles.items()})))
         hyps.sort(key=lambda e: -e[0])
         return hyps

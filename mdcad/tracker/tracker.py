@@ -184,7 +184,7 @@ class Tracker:
         self.race.offer(hyps, h)
         self.backwards.restart()
         self._initialisations += 1
-        return float(np.mean(self.filter.costs(h.x).min(axis=0) < self.config.alpha**2))
+        return float(np.mean(self.filter.best_costs(h) < self.config.alpha**2))
 
     # ------------------------------------------------------------------ per frame
     def step(self, cloud: PointCloud) -> PoseEstimate:
@@ -334,6 +334,7 @@ class Tracker:
         """The points the likelihood scores; the static scene's floored (the clutter term, eq. 8)."""
         cfg = self.config
         self.filter.static = static
+        self.filter.points = pts
         if static is None:
             self.lik.set_points(pts)
         else:
