@@ -84,9 +84,47 @@ def stored(msg: dict) -> dict:
     return {k: msg[k] for k in STORED_KEYS if k in msg}
 
 
+#: Set in the process that replays a case (:func:`replay`): NumPy's dispatch is held there.
+PINNED = "MDCAD_GOLDEN_PINNED"
+
+
+def numpy_pin() -> dict:
+    """The environment that holds NumPy's SIMD dispatch at the AVX2 level (x86-64-v3): NumPy's
+    AVX-512 paths of ``sin``, ``cos``, ``exp`` and their kin round differently in the last bit,
+    and the filter's resampling turns an ulp into other particles, so a stream made on a CPU
+    without AVX-512 would not repeat on one with it. Every dispatch target above AVX2 that this
+    NumPy knows is disabled (its own names: ``X86_V4``, ``AVX512_ICL``, ... in NumPy 2,
+    ``AVX512F``, ``AVX512_SKX``, ... in NumPy 1)."""
+    try:
+        from numpy._core._multiarray_umath import __cpu_dispatch__ as dispatch
+    except ImportError:  # NumPy 1
+        from numpy.core._multiarray_umath import __cpu_dispatch__ as dispatch
+    above = [f for f in dispatch if f.startswith("AVX512") or f == "X86_V4"]
+    return {"NPY_DISABLE_CPU_FEATURES": " ".join(above), PINNED: "1"}
+
+
 def replay(rec_dir: Path, case: Case) -> tuple[list[dict], dict]:
-    """Track ``rec_dir`` as ``mdcad track REC --seed case.seed`` does; returns the full POSE
-    objects and the tracker's counters (:data:`COUNTERS`)."""
+    """Track ``rec_dir`` as ``mdcad track REC --seed case.seed`` does, in a Python process
+    whose NumPy dispatch is held at AVX2 (:func:`numpy_pin`); returns the full POSE objects
+    and the tracker's counters (:data:`COUNTERS`)."""
+    import os
+    import subprocess
+    import sys
+
+    if os.environ.get(PINNED):
+        return _replay(rec_dir, case)
+    code = ("import json, sys; sys.path.insert(0, sys.argv[1]); import golden_cases as g; "
+            "from pathlib import Path; msgs, counters = g.replay(Path(sys.argv[2]), g.CASES[sys.argv[3]]); "
+            "print(json.dumps([msgs, counters]))")  # fmt: skip
+    out = subprocess.run([sys.executable, "-c", code, str(HERE), str(rec_dir), case.name],
+                         env={**os.environ, **numpy_pin()}, capture_output=True, text=True)  # fmt: skip
+    if out.returncode != 0:
+        raise RuntimeError(f"the replay of '{case.name}' failed:\n{out.stderr[-4000:]}")
+    msgs, counters = json.loads(out.stdout.strip().splitlines()[-1])
+    return msgs, counters
+
+
+def _replay(rec_dir: Path, case: Case) -> tuple[list[dict], dict]:
     from mdcad.sensors.recorded import open_offline
     from mdcad.tracker.anytime import AnytimeTracker
     from mdcad.tracker.config import TrackerConfig

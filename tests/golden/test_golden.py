@@ -63,6 +63,27 @@ def check_stream(name: str, cache) -> None:
     assert counters == {k: want[k] for k in g.COUNTERS}
 
 
+def test_replays_hold_numpy_below_avx512():
+    """The streams are replayed with NumPy's dispatch held at AVX2 (``golden_cases.numpy_pin``):
+    its AVX-512 paths round ``sin``/``cos``/``exp`` differently, and a stream made on a CPU
+    without AVX-512 did not repeat on one with it (the initialisation of "one-camera" took
+    another knee, 0.49 rad away)."""
+    import subprocess
+    import sys
+
+    code = ("import json; import numpy as np; "
+            "from numpy._core._multiarray_umath import __cpu_features__ as f, __cpu_dispatch__ as d; "
+            "print(json.dumps(sorted(k for k in d if f.get(k))))")  # fmt: skip
+    pin = g.numpy_pin()
+    out = subprocess.run([sys.executable, "-c", code], env={**os.environ, **pin}, capture_output=True,
+                         text=True, check=True)  # fmt: skip
+    import json
+
+    enabled = json.loads(out.stdout)
+    assert not [f for f in enabled if f.startswith("AVX512") or f == "X86_V4"], enabled
+    assert pin[g.PINNED] == "1" and "X86_V4" in pin["NPY_DISABLE_CPU_FEATURES"]
+
+
 @pytest.fixture
 def mocap(mocap_dir, monkeypatch):
     monkeypatch.setenv("MDCAD_MOCAP_DIR", os.fspath(mocap_dir))

@@ -8,6 +8,7 @@ may put the point on different sides.
 
 from __future__ import annotations
 
+import ast
 from dataclasses import replace
 
 import numpy as np
@@ -750,8 +751,9 @@ import pyopencl as cl
 from mdcad.likelihood import kernels
 from mdcad.likelihood.device import choose_device
 ctx = cl.Context([choose_device().device])
-kernels.build_program(ctx, "likelihood.cl", {"NPARTS": 3, "VEC": 16})
+prg = kernels.build_program(ctx, "likelihood.cl", {"NPARTS": 3, "VEC": 16})
 print("built")
+print(prg.get_build_info(ctx.devices[0], cl.program_build_info.OPTIONS).split())
 """
 
 
@@ -760,7 +762,9 @@ def test_a_fresh_kernel_build_prints_nothing_unless_asked(device, tmp_path, verb
     """PoCL's compiler writes "N warnings generated." to the process's stderr on every build it
     does not find in its cache; a first `mdcad track` or `mdcad run` printed eight such lines.
     The build passes the OpenCL option -w unless MDCAD_CL_VERBOSE asks for the compiler's output,
-    which then still shows (so this checks the build that printed them)."""
+    which then still shows (so this checks the build that printed them). Where the compiler
+    has nothing to say (an AVX-512 CPU passes the 16-wide vectors in registers: no -Wpsabi
+    note) the verbose build is told by its options alone."""
     import os
     import subprocess
     import sys
@@ -768,9 +772,10 @@ def test_a_fresh_kernel_build_prints_nothing_unless_asked(device, tmp_path, verb
     env = {**os.environ, "POCL_CACHE_DIR": str(tmp_path / f"cache{verbose}"), "MDCAD_CL_VERBOSE": verbose}
     out = subprocess.run([sys.executable, "-c", _BUILD_ONCE], capture_output=True, text=True, env=env,
                          timeout=600, check=True)  # fmt: skip
-    assert out.stdout.strip() == "built"
+    lines = out.stdout.strip().splitlines()
+    assert lines[0] == "built"
+    options = ast.literal_eval(lines[1])
     if verbose:
-        if "Portable Computing Language" in device.device.platform.name:  # PoCL's CPU compiler warns
-            assert "warning" in out.stderr
+        assert "-w" not in options  # the compiler's warnings, if it has any, reach stderr
     else:
-        assert out.stderr == ""
+        assert "-w" in options and out.stderr == ""
