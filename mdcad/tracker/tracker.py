@@ -217,7 +217,10 @@ class Tracker:
                 cp, cs = self._thin(c["points"], c.get("static"), crng)
                 if len(cp) >= cfg.filter.min_points:
                     self._clouds.append((cp, cs, np.asarray(c["centroid"], dtype=np.float64)))
-            if self.h is not None and len(self._clouds) > 1:
+            # not a cloud the fusion took afresh (tracker.new_person): the track's nearness is
+            # the cluster's it let go (a still shelf), and the one nearest it no evidence
+            fresh = cfg.new_person and bool(cloud.extra and cloud.extra.get("new_person"))
+            if self.h is not None and len(self._clouds) > 1 and not fresh:
                 pts, static = self._follow_nearest(pts, static)
         if len(pts) < cfg.filter.min_points or (self.dims is None and len(pts) < MIN_POINTS_UNKNOWN_BODY):
             self.low += 1

@@ -147,6 +147,28 @@ def _switch_to_another(new_person: bool, flag: bool):
     return out, y
 
 
+def test_a_cluster_taken_afresh_is_not_traded_for_a_candidate_near_the_old_track():
+    """The fusion lets a still cluster go for one that moves and sends the old one (or a piece
+    of it) among the candidates: the track's nearness to it is no evidence, the tracker searches
+    the cloud sent (with tracker.new_person; the candidate nearest the track was followed
+    instead, and the search ran on it)."""
+    tr = Tracker(cfg(), CAMS, subject=DIMS)
+    x = pose_a()
+    for i in range(4):
+        tr.step(cloud(x, seq=i, t=i / 30))
+    y = rest_pose((-1.3, 0.5, STAND_Z), yaw=-1.2)
+    old = np.asarray(cloud(x).points)
+    out = []
+    for k in range(3):
+        c = cloud(y, seq=4 + k, t=(4 + k) / 30)
+        c.extra["candidates"] = [{"points": old, "centroid": old.mean(axis=0)}]
+        if k == 0:
+            c.extra["new_person"] = True
+        out.append(tr.step(c))
+    assert out[0].lost
+    assert all(not o.lost and marker_error(o, y).max() < 0.1 for o in out[1:])
+
+
 def test_a_cluster_taken_afresh_is_searched_at_its_first_lost_frame():
     """tracker.new_person: the first frame of a cluster the fusion took afresh
     (extra["new_person"]) is lost to the track of the one before; the search runs in that
