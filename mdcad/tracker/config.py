@@ -448,7 +448,8 @@ class TrackerConfig:
     new_person: a lost frame of a cloud the fusion took afresh (``extra["new_person"]``: a
         still cluster let go for one that moves, or another person taken after the hold) is
         re-initialised on at once, with its heading race, instead of after ``lost_frames``
-        (the track of the cluster before would otherwise be pulled onto it, with its heading).
+        (the track of the cluster before would otherwise be pulled onto it, with its heading);
+        and such a cloud is never traded for the candidate nearest the old track.
     """
 
     particles: int = 2000
