@@ -14,11 +14,23 @@ SCHEMA = json.loads((Path(__file__).resolve().parents[1] / "schema" / "protocol-
 VALIDATOR = jsonschema.Draft202012Validator(SCHEMA)
 
 
+def nulls(value, where: str = "") -> list[str]:
+    """The paths of the JSON nulls in a decoded message (a string that reads "null", such as an
+    ERROR quoting a client's class, is no null)."""
+    if value is None:
+        return [where or "(the message)"]
+    if isinstance(value, dict):
+        return [p for k, v in value.items() for p in nulls(v, f"{where}.{k}" if where else str(k))]
+    if isinstance(value, list):
+        return [p for i, v in enumerate(value) for p in nulls(v, f"{where}[{i}]")]
+    return []
+
+
 def validate(data: bytes) -> dict:
     """Check one datagram against every wire rule: size, no NUL, JSON object, schema, no nulls."""
     assert len(data) <= P.MAX_DATAGRAM
     assert not data.endswith(b"\x00")
     msg = json.loads(data)
     VALIDATOR.validate(msg)
-    assert "null" not in data.decode()
+    assert not nulls(msg), f"null fields {nulls(msg)} in {data!r}"
     return msg

@@ -359,3 +359,17 @@ def test_bind_errors_say_whether_the_config_is_wrong():
         assert not isinstance(ei.value, ConfigError)
     finally:
         busy.close()
+
+
+def test_the_wire_check_rejects_json_nulls_not_the_word():
+    """The protocol's no-null rule is about JSON nulls: an ERROR that quotes a client's class
+    "null" is a valid datagram (a case the fuzz test found), a field set to null is not."""
+    from protocol_check import nulls
+
+    ok = b'{"class":"ERROR","message":"unknown class \'null\'"}'
+    assert validate(ok)["message"] == "unknown class 'null'"
+    assert nulls({"class": "POSE", "markers": {"RW": None}, "dof": [0.0, None]}) == ["markers.RW", "dof[1]"]
+    import jsonschema
+
+    with pytest.raises((AssertionError, jsonschema.ValidationError)):  # the schema or the null check
+        validate(b'{"class":"ERROR","message":null}')
