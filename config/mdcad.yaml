@@ -205,6 +205,8 @@ tracker:                   # annealed partitioned particle filter (paper IV)
   # lost_frames: 3         # ...and that many lost frames in a row re-initialise the track
   # candidates: true       # at each (re-)initialisation fit every person-shaped cluster the fusion sent
   #                        # (fusion.candidates) and keep the best explained; while tracking follow the nearest
+  # compare: points        # points: keep the cluster whose body explains the most points; fraction: compare
+  #                        # only when the first explains less than lost_score, by the explained fraction
   # candidate_switch: 0.3  # ...a candidate this much nearer the track's pelvis than the cloud sent first (m)
   # verify_frames: 30      # after an initialisation, a nearly as good opposite heading is tracked
   #                        # beside the best for this many frames and the better kept (0 = never)

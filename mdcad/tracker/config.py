@@ -443,6 +443,10 @@ class TrackerConfig:
         (``fusion.candidates``): at every (re-)initialisation each is initialised on and the
         best explained kept, and while tracking the cluster nearest the track is followed
         (False: the cloud sent first alone).
+    compare: how an initialisation compares the clusters (``candidates``): ``points``, each
+        cluster is searched and the one whose body explains the most points is kept;
+        ``fraction``, only when the cloud sent first explains less than ``lost_score``, the one
+        with the highest explained fraction.
     candidate_switch: while tracking, a candidate is followed instead of the cloud sent
         first when its centroid is nearer the track's pelvis by more than this (m).
     new_person: a lost frame of a cloud the fusion took afresh (``extra["new_person"]``: a
@@ -480,6 +484,7 @@ class TrackerConfig:
     support: SupportConfig = field(default_factory=SupportConfig)
     garment: GarmentConfig = field(default_factory=GarmentConfig)
     candidates: bool = True
+    compare: str = "points"
     candidate_switch: float = 0.3
     new_person: bool = True
 
@@ -489,6 +494,8 @@ class TrackerConfig:
         for key in ("candidates", "new_person"):
             if not isinstance(getattr(self, key), bool):
                 raise ValueError(f"tracker.{key} must be true or false, got {getattr(self, key)!r}")
+        if self.compare not in ("points", "fraction"):
+            raise ValueError(f"tracker.compare must be 'points' or 'fraction', got {self.compare!r}")
         if not self.candidate_switch >= 0:
             raise ValueError(f"tracker.candidate_switch must be >= 0, got {self.candidate_switch}")
 

@@ -357,18 +357,21 @@ class Tracker:
         return pts, static
 
     def _best_cloud(self, pts, static):
-        """Initialise on the cloud sent first; when that explains less than ``lost_score`` and the
-        fusion sent candidates, initialise on each and keep the best explained (the shared rule,
-        the first kept on a tie). Returns ``(points, static, explained)`` of the cluster kept,
-        with the track's state that of its search alone (a comparison restores the random
-        state and repeats the winner's search); the likelihood's points are the winner's."""
+        """Initialise on the cloud sent first; when the fusion sent candidates, initialise on each
+        too and keep the one whose body explains the most points (``tracker.compare: points``;
+        ``fraction``: only when the first explains less than ``lost_score``, the highest
+        explained fraction), by the shared rule, the first kept on a tie. Returns ``(points,
+        static, explained)`` of the cluster kept (its explained fraction), with the track's
+        state that of its search alone (a comparison restores the random state and repeats the
+        winner's search); the likelihood's points are the winner's."""
         inits = self._initialisations
         pool = self._normal
         state = (self.filter.rng.bit_generator.state, pool.rng.bit_generator.state, pool._buf, pool._at)
         dims = self.dims
         first = (pts, static, None)
         score = self.initialise(pts)
-        if score >= self.config.lost_score or len(self._clouds) < 2:
+        by_points = self.config.compare == "points"
+        if len(self._clouds) < 2 or (not by_points and score >= self.config.lost_score):
             return pts, static, score
         clouds = [first] + [c for c in self._clouds if c[0] is not pts]
         scores = [score]
@@ -384,9 +387,12 @@ class Tracker:
             use(c)
             scores.append(self.initialise(c[0]))
             self.comparison_searches += 1
+        # the evidence of a fit is the points it explains: a fraction favours a small cluster (a
+        # pole fitted by a limb), and a person partly hidden explains less of theirs than a chair
+        evidence = [sc * len(c[0]) for sc, c in zip(scores, clouds)] if by_points else scores
         best = 0
         for i in range(1, len(clouds)):
-            if keeps(-scores[best], -scores[i], strict=True):
+            if keeps(-evidence[best], -evidence[i], strict=True):
                 best = i
         if best != len(clouds) - 1:  # the state is the last search's: repeat the winner's
             self.filter.rng.bit_generator.state, pool.rng.bit_generator.state, pool._buf, pool._at = state

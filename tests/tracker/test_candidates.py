@@ -1,5 +1,5 @@
 """Person-shaped clusters beside the one sent first (fusion.candidates, tracker.candidates): the
-tracker initialises on each and keeps the best explained, follows the one nearest its track, and
+tracker initialises on each and keeps the one whose fit explains the most points, follows the one nearest its track, and
 tells the fusion (on_follow); off, the cloud sent first alone is tracked."""
 
 import numpy as np
@@ -53,14 +53,38 @@ def test_switched_off_the_cloud_sent_first_is_tracked():
     assert np.median(marker_error(pose, x)) > 0.5  # the body was fitted into the shelf
 
 
-def test_a_person_sent_first_is_not_compared_and_the_track_is_that_of_the_person_alone():
+def test_a_person_sent_first_is_kept_and_the_track_is_that_of_the_person_alone():
+    """tracker.compare: points (the default) searches the shelf too and keeps the person, whose
+    track is the one its search alone gives (the random state restored, the search repeated);
+    fraction, the rule before it, does not compare a first cloud that is explained."""
     x = pose_a()
-    a = Tracker(cfg(), CAMS, subject=DIMS)
     b = Tracker(cfg(), CAMS, subject=DIMS)
-    pa = a.step(_scene(x, person_first=True))
     pb = b.step(_scene(x, person_first=True, candidates=False))
-    assert a.candidate_switches == 0 and a.comparison_searches == 0  # explained: nothing to compare
-    np.testing.assert_array_equal(pa.dof, pb.dof)
+    for compare, searches in (("points", 2), ("fraction", 0)):
+        a = Tracker(cfg(compare=compare), CAMS, subject=DIMS)
+        pa = a.step(_scene(x, person_first=True))
+        assert a.candidate_switches == 0 and a.comparison_searches == searches, compare
+        np.testing.assert_array_equal(pa.dof, pb.dof)
+
+
+def test_the_cluster_whose_fit_explains_most_points_is_kept():
+    """A thin pole sent first (0.1 m across, 1.0 m tall) is explained as well as a person by its
+    fraction, by a limb: by the points explained the person is kept; by the fraction (only
+    compared below lost_score) the pole is."""
+    x = pose_a()
+    rng = np.random.default_rng(2)
+    a = rng.uniform(0, 2 * np.pi, 150)
+    pole = np.stack([0.05 * np.cos(a) + 1.5, 0.05 * np.sin(a) - 1.0, rng.uniform(0.05, 1.0, 150)], 1)
+    pole = pole.astype(np.float32)
+    person = cloud(x).points
+    extra = {"candidates": [{"centroid": person.mean(0), "points": person, "static": None}]}
+    out = {}
+    for compare in ("points", "fraction"):
+        tr = Tracker(cfg(compare=compare), CAMS, subject=DIMS)
+        pose = tr.step(PointCloud(pole, np.zeros(len(pole), np.uint8), t=0.0, extra=dict(extra)))
+        out[compare] = (float(np.median(marker_error(pose, x))), tr.candidate_switches)
+    assert out["points"][0] < 0.1 and out["points"][1] == 1, out
+    assert out["fraction"][0] > 0.5 and out["fraction"][1] == 0, out
 
 
 def test_a_lost_comparison_leaves_the_track_of_the_first_cluster_alone():
@@ -97,5 +121,7 @@ def test_config_checks():
 
     with pytest.raises(ValueError, match="candidate_switch"):
         cfg(candidate_switch=-1.0)
+    with pytest.raises(ValueError, match="tracker.compare must be 'points' or 'fraction'"):
+        cfg(compare="size")
     with pytest.raises(ValueError, match="candidates"):
         cfg(candidates="yes")
