@@ -82,3 +82,12 @@ looked_at:
       its figure at 3269005 (the walking-backwards check's escalation, 0.310 -> 0.485 m) was read
       case by case when the test part was reported; the default decided on the development part
       was kept
+  - item: dataset-1_run_angry_001_w9005_t102
+    date: "2026-12-24"
+    reason: >-
+      its figures with the body estimated, with and without tracker.compare: points (1.190 ->
+      0.557 m, lost 24.7 -> 77.9 %), were read run by run when the test part was reported; the
+      default decided on the development part was kept
+  - item: dataset-2_walk-turn-left_masculine_001_w9006_t102
+    date: "2026-12-24"
+    reason: the same reading as the item above (0.485 -> 0.507 m, lost 8.9 -> 18.5 %)
