@@ -321,8 +321,8 @@ class SupportConfig:
 class GarmentConfig:
     """``tracker.garment``: a loose garment (a skirt, a coat's skirt) is part of the person,
     and its points are nobody's legs. Each frame, the points below the trunk's end and above
-    ``reach`` times the thigh's length under the hips are fitted, in the trunk's frame, with
-    a surface of revolution about its axis, ``rho = r0 + t h`` (``h`` the depth below the
+    ``reach`` times the thigh's length under the hips are fitted with a surface of revolution
+    about a vertical axis through the middle of their extent, ``rho = r0 + t h`` (``h`` the depth below the
     band's top; ``r0``, ``t`` by a vote of every point). When that surface's points (within
     ``tol`` of it) cover at least ``min_sectors`` of ``sectors`` directions around the axis
     and number ``min_points``, it is a garment: two legs cover only the few directions they

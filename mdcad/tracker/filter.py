@@ -101,17 +101,16 @@ def other_parts_costs(C: np.ndarray, head: np.ndarray, names, garment: np.ndarra
 
 def fit_garment(local: np.ndarray, scale: float, thigh: float, legs: float, cfg) -> np.ndarray | None:
     """The points of a loose garment below the trunk (``tracker.garment``): ``local`` ``(n, 3)``
-    the points in the trunk's frame (origin between the hip joint centres, z up its axis).
-    Of the points in the band from ``cfg.top`` (x ``scale``) to ``cfg.reach`` x ``thigh``
-    below the origin, every one votes, for each flare ``t``, for the radius ``r0 = rho - t h``
+    the points relative to the pelvis (between the hip joint centres), z up; the axis is vertical
+    through the middle of the band's extent (a garment hangs). Of the points in the band from
+    ``cfg.top`` (x ``scale``) to ``cfg.reach`` x ``thigh`` below the origin, every one votes, for each flare ``t``, for the radius ``r0 = rho - t h``
     of a surface of revolution ``rho = r0 + t h`` through it (``rho`` its distance from the
     axis, ``h`` its depth below the band's top); the most voted surface is a garment when its
     shell (within ``cfg.tol`` x ``scale``) holds ``cfg.min_points`` points in at least
     ``cfg.min_sectors`` of ``cfg.sectors`` directions around the axis and encloses the legs:
     at the band's middle its radius exceeds ``legs`` (how far from the axis the thighs'
-    surfaces reach when they hang) by ``tol``. Returns the mask ``(n,)`` of the shell's points,
-    or None. ``local``: the points relative to the pelvis, z up (the axis is vertical through
-    the middle of the band's extent: a garment hangs)."""
+    surfaces reach when they hang) by ``tol``. Returns the mask ``(n,)`` of the shell's points
+    (the band's, and above it up to ``cfg.waist``), or None."""
     top, bottom = -cfg.top * scale, -cfg.reach * thigh
     z = local[:, 2]
     band = np.nonzero((z < top) & (z > bottom))[0]

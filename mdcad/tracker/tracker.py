@@ -210,6 +210,9 @@ class Tracker:
         pts, static = self._thin(cloud.points, cloud.static)
         self._clouds = [(pts, static, None)]
         self.follow_hint = None
+        # a cloud the fusion took afresh (tracker.new_person): searched at its first lost frame,
+        # and never traded for the candidate nearest the track (the nearness is to the cluster let go)
+        fresh = cfg.new_person and bool(cloud.extra and cloud.extra.get("new_person"))
         if cfg.candidates:  # the other person-shaped clusters (fusion.candidates)
             # thinned by a generator of their own: the track's draws stay those of the cloud alone
             crng = np.random.default_rng((cfg.seed, 2, self.frames))
@@ -217,9 +220,6 @@ class Tracker:
                 cp, cs = self._thin(c["points"], c.get("static"), crng)
                 if len(cp) >= cfg.filter.min_points:
                     self._clouds.append((cp, cs, np.asarray(c["centroid"], dtype=np.float64)))
-            # not a cloud the fusion took afresh (tracker.new_person): the track's nearness is
-            # the cluster's it let go (a still shelf), and the one nearest it no evidence
-            fresh = cfg.new_person and bool(cloud.extra and cloud.extra.get("new_person"))
             if self.h is not None and len(self._clouds) > 1 and not fresh:
                 pts, static = self._follow_nearest(pts, static)
         if len(pts) < cfg.filter.min_points or (self.dims is None and len(pts) < MIN_POINTS_UNKNOWN_BODY):
@@ -256,7 +256,7 @@ class Tracker:
         explained = filt.explained(self.h)
         lost = explained < cfg.lost_score
         self.low = self.low + 1 if lost else 0
-        if lost and before is not None and cfg.new_person and cloud.extra and cloud.extra.get("new_person"):
+        if lost and before is not None and fresh:
             self.low = max(self.low, cfg.lost_frames)  # another cluster than the track's: search it now
         if not lost:
             self._set_anchor(pts)
