@@ -176,6 +176,10 @@ fusion:                    # depth -> one segmented person cloud in the world fr
   # still_after_s: 0.5     # a voxel occupied this long (gaps of at most still_gap_s) is settled
   # still_settle_s: 0.2    # the watch begins once the map has had still_after_s + this to settle
   # still_grow: 1          # a cluster let go marks its voxels static and those this many voxels round them
+  # still_scenery: 0.0     # a still cluster sent first whose mean share stayed below this is scenery: let go
+  #                        # without waiting for a mover, and the next person-shaped cluster or none is sent
+  #                        # (0 = off, the default; 0.015 was tried: docs/fusion.md)
+  # still_scenery_s: 0.5   # ...judged only this long after still_window_s (a gesture repeated in place settles)
 
 tracker:                   # annealed partitioned particle filter (paper IV)
   # particles: 2000        # particles per partition (the paper used 2000)

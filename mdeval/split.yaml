@@ -91,3 +91,9 @@ looked_at:
   - item: dataset-2_walk-turn-left_masculine_001_w9006_t102
     date: "2026-12-24"
     reason: the same reading as the item above (0.485 -> 0.507 m, lost 8.9 -> 18.5 %)
+  - item: dataset-1_slash_normal_001_w9006_t103
+    date: "2026-12-24"
+    reason: >-
+      read run by run with fusion.still_scenery at 0.015 (chosen on the development part): the
+      person, standing still for the first second, was let go as scenery (0.138 -> 0.434 m, lost
+      0.6 -> 44.8 %); the rule was then left off by default

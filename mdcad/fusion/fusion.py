@@ -68,6 +68,7 @@ class _Watched:
     centroid: np.ndarray
     groups: int = 0
     moved: int = 0
+    share: float = 0.0  # the sum of its moving shares over the groups counted
 
 
 def intrinsics_from_zpd(zpd_mm: float, zpps_mm: float, width: int, height: int) -> dict[str, float]:
@@ -210,6 +211,14 @@ class FusionConfig:
     still_after_s: float = 0.5  # a voxel occupied this long (with gaps of at most still_gap_s) is settled
     still_settle_s: float = 0.2  # the groups are watched once the map has had still_after_s + this to settle
     still_grow: int = 1  # a cluster let go marks its voxels static and those this many voxels round them
+    # scenery: a still cluster sent first whose mean moving share stayed below this (furniture
+    # 0.002-0.009 on the development part, someone standing and gesturing 0.02-0.06; 0.015 was
+    # tried) is let go without waiting for a mover: its voxels become static and the next
+    # person-shaped cluster, or none, is sent (0: off, the default: someone standing still when
+    # first seen looks the same). Judged only in the still_scenery_s after still_window_s: a
+    # gesture repeated in place settles its voxels over the seconds, and the mean falls
+    still_scenery: float = 0.0
+    still_scenery_s: float = 0.5
 
     @property
     def stride(self) -> int:
@@ -241,7 +250,8 @@ class FusionConfig:
                     "static_hold_s",
                     "floor_fit_band", "floor_fit_max_tilt_deg", "floor_fit_max_shift",
                     "static_person_max", "still_window_s", "still_max", "moving_min", "still_gap_s",
-                    "still_after_s", "still_settle_s", "cluster_above", "hold_s", "search_max_speed"):  # fmt: skip
+                    "still_after_s", "still_settle_s", "cluster_above", "hold_s", "search_max_speed",
+                    "still_scenery", "still_scenery_s"):  # fmt: skip
             v = getattr(self, key)
             positive = key not in (
                 "min_depth",
@@ -261,6 +271,8 @@ class FusionConfig:
                 "still_max",
                 "still_gap_s",
                 "still_settle_s",
+                "still_scenery",
+                "still_scenery_s",
                 "cluster_above",
                 "hold_s",
             )
@@ -270,7 +282,7 @@ class FusionConfig:
         for key in ("person_cut_view", "still_release", "search_motion", "follow_nearest"):
             if not isinstance(getattr(self, key), bool):
                 bad(key, f"must be true or false, got {getattr(self, key)!r}")
-        for key in ("still_max", "moving_min"):
+        for key in ("still_max", "moving_min", "still_scenery"):
             if getattr(self, key) > 1.0:
                 bad(key, f"must be a share in [0, 1], got {getattr(self, key)!r}")
         if self.static_person_max > 1.0:
@@ -367,6 +379,7 @@ class Fusion:
         self._watched: _Watched | None = None
         self._still_start: float | None = None
         self.released = 0  # clusters let go as still (still_release)
+        self.scenery = 0  # of those, let go as scenery without a mover (still_scenery)
 
     @property
     def needed_views(self) -> int:
@@ -649,7 +662,7 @@ class Fusion:
             if self.still is not None:
                 released = self.released
                 people = self._release_still(points, labels, clusters, people, t)
-                fresh = fresh or self.released != released
+                fresh = (fresh or self.released != released) and bool(people)  # none sent: nobody new
             if fresh:
                 extra["new_person"] = True
             extra["people"] = [{"centroid": c.centroid.tolist(), "size": c.size, "lo": c.lo.tolist(),
@@ -760,12 +773,16 @@ class Fusion:
             return people
         w.groups += 1
         w.moved += moving[first.label] > cfg.still_max
+        w.share += moving[first.label]
         # still: it moved in at most STILL_MOVED_SHARE of the groups (someone passing close by
         # joins its cluster or hides part of it for a moment)
         if t - begin < cfg.still_window_s or w.moved > STILL_MOVED_SHARE * w.groups:
             return people
         movers = [c for c in persons if c is not first and moving[c.label] >= cfg.moving_min]
         if not movers:
+            if cfg.still_scenery > 0 and w.share < cfg.still_scenery * w.groups and \
+                    t - begin <= cfg.still_window_s + cfg.still_scenery_s:  # fmt: skip
+                return self._let_go_scenery(points, labels, first, people, w, t, begin)
             return people
         other = max(movers, key=lambda c: c.size)
         self.static.mark(points[labels == first.label], t, grow=cfg.still_grow)
@@ -806,6 +823,26 @@ class Fusion:
         if abs(shift) <= cfg.floor_fit_max_shift:
             self.floor_n, self.floor_d = n, float(d)
             self.floor_fits += 1
+
+    def _let_go_scenery(self, points, labels, first, people, w, t, begin):
+        """``fusion.still_scenery``: the still cluster sent first hardly moved at all (its mean
+        moving share below ``still_scenery``): scenery, let go without waiting for a mover. Its
+        voxels become static (as a release's) and the next person-shaped cluster, or none, is
+        sent."""
+        self.static.mark(points[labels == first.label], t, grow=self.config.still_grow)
+        first.person = False
+        rest = [c for c in people if c is not first]
+        log.info("let go of a still cluster at (%.2f, %.2f) as scenery (mean moving share %.3f over %.1f s)",
+                 first.centroid[0], first.centroid[1], w.share / w.groups, t - begin)  # fmt: skip
+        self.released += 1
+        self.scenery += 1
+        self._watched = None
+        self._last_box = None  # not followed out of the common view either
+        if rest:
+            self.previous = rest[0].centroid.copy()
+        else:
+            self.previous, self._velocity = None, np.zeros(2)
+        return rest
 
     def _mark_cut_people(self, points, labels, cam_ids, pixels, clusters, strided) -> None:
         """Mark as person-shaped the clusters that fail only ``person_max_bottom`` because the

@@ -661,16 +661,17 @@ def test_floor_fit_crops_a_floor_that_is_not_at_z0():
 
 
 # ----------------------------------------------------------------------------- still release
-def _still_and_mover(cams, cfg, seconds=3.0, mover=True, first="still"):
-    """Fuse ``seconds`` at 10 Hz of a figure standing still at (0, -0.8) and, with ``mover``,
-    one walking along y = 0.9 at 0.5 m/s; ``first``: the figure the fusion starts on. Returns
-    the fusion and, per group, the y of the cloud's mean (which figure was sent first)."""
+def _still_and_mover(cams, cfg, seconds=3.0, mover=True, first="still", sway=0.0):
+    """Fuse ``seconds`` at 10 Hz of a figure standing still at (0, -0.8) (with ``sway``, swaying
+    that far to and fro along x once a second) and, with ``mover``, one walking along y = 0.9 at
+    0.5 m/s; ``first``: the figure the fusion starts on. Returns the fusion and, per group, the
+    y of the cloud's mean (which figure was sent first; nan: an empty cloud)."""
     fusion = Fusion(cams, cfg)
     fusion.previous = np.array([0.0, -0.8, 1.0]) if first == "still" else np.array([-0.9, 0.9, 1.0])
     ys = []
     for i in range(int(seconds * 10)):
         t = i / 10
-        people = [(0.0, -0.8)] + ([(-0.9 + 0.5 * t, 0.9)] if mover else [])
+        people = [(sway * np.sin(2 * np.pi * t), -0.8)] + ([(-0.9 + 0.5 * t, 0.9)] if mover else [])
         depths = {c.name: render(c, people=people, table=False)[0] for c in cams}
         cloud = fusion.fuse(depths, t=t, seq=i)
         ys.append(float(cloud.points[:, 1].mean()) if len(cloud.points) else float("nan"))
@@ -700,8 +701,42 @@ def test_a_still_cluster_is_kept_with_nobody_moving_and_a_moving_one_is_never_le
     cams = rig(2)
     alone, ys = _still_and_mover(cams, FusionConfig(), mover=False)  # someone standing still: stays
     assert alone.released == 0 and np.all(np.abs(ys + 0.8) < 0.15)
+    # someone standing and swaying a few centimetres moves enough to stay with fusion.still_scenery
+    swaying, ys = _still_and_mover(cams, FusionConfig(still_scenery=0.015), mover=False, sway=0.03)
+    assert swaying.released == 0 and np.all(np.abs(ys + 0.8) < 0.15), ys
     walker, ys = _still_and_mover(cams, FusionConfig(), first="mover")  # the one sent first moves
     assert walker.released == 0 and np.all(np.abs(ys - 0.9) < 0.15)
+
+
+def test_a_cluster_that_never_moves_is_let_go_as_scenery_without_a_mover():
+    """fusion.still_scenery (off by default; 0.015 here): the cluster sent first has not moved
+    at all once the map settled (its mean moving share below 0.015 over still_window_s):
+    scenery, a shelf or a chair. It is let go without waiting for a mover: the clouds are empty
+    from then on (no person, not the shelf's pose; no new_person flag on them), its voxels are
+    static scene, and a person who comes in is sent. Off, the figure keeps the cloud."""
+    cams = rig(2)
+    on = FusionConfig(still_scenery=0.015)
+    fusion, ys = _still_and_mover(cams, on, mover=False)
+    assert fusion.released == 1 and fusion.scenery == 1
+    again = Fusion(cams, on)  # the same groups, for the flags
+    again.previous = np.array([0.0, -0.8, 1.0])
+    depths = {c.name: render(c, people=[(0.0, -0.8)], table=False)[0] for c in cams}
+    flags = [bool(again.fuse(depths, t=i / 10, seq=i).extra.get("new_person")) for i in range(15)]
+    assert again.scenery == 1 and not any(flags), flags
+    due = round(10 * (0.5 + 0.2 + 0.3))  # still_after_s + still_settle_s + still_window_s at 10 Hz
+    assert np.all(np.abs(ys[: due - 1] + 0.8) < 0.15), ys  # before: the still figure, as without it
+    assert np.all(np.isnan(ys[due + 1 :])), ys  # after: nothing sent
+    assert fusion.static.lookup(np.array([[0.17, -0.8, 1.2], [-0.17, -0.8, 1.2]]), 3.5).all()
+    # someone who walks in later is sent
+    t = 3.0
+    cloud = fusion.fuse({c.name: render(c, people=[(0.0, -0.8), (0.0, 0.9)], table=False)[0] for c in cams},
+                        t=t, seq=30)  # fmt: skip
+    assert len(cloud.points) and abs(cloud.points[:, 1].mean() - 0.9) < 0.15
+    # with a mover beside it, the release of still_release comes first, as without it
+    both, _ = _still_and_mover(cams, on)
+    assert both.released == 1 and both.scenery == 0
+    off, ys = _still_and_mover(cams, FusionConfig(), mover=False)
+    assert off.scenery == 0 and np.all(np.abs(ys + 0.8) < 0.15)
 
 
 def test_a_cluster_let_go_marks_the_voxels_round_it_with_still_grow():
@@ -724,7 +759,8 @@ def test_a_cluster_let_go_marks_the_voxels_round_it_with_still_grow():
 
 @pytest.mark.parametrize("key,value", [("still_release", "yes"), ("still_window_s", -1.0), ("still_max", 1.5),
                                        ("moving_min", -0.1), ("still_after_s", 0.0), ("still_settle_s", -0.1),
-                                       ("still_grow", -1), ("still_grow", 1.5)])
+                                       ("still_grow", -1), ("still_grow", 1.5), ("still_scenery", -0.01),
+                                       ("still_scenery", 1.5)])
 def test_still_release_config_is_checked(key, value):
     with pytest.raises(ValueError, match=f"fusion.{key}"):
         FusionConfig(**{key: value})
