@@ -322,6 +322,12 @@ tracker:                   # annealed partitioned particle filter (paper IV)
   #   sectors: 16          # directions around the vertical axis...
   #   min_sectors: 13      # ...that the shell's points must reach (two points each)
   #   min_points: 40       # points on the shell
+  # free_space:            # where a camera sees through, the limbs are not (docs/tracking.md)
+  #   enabled: false       # true: charge limb samples a camera sees past (off: more wrong headings)
+  #   points: 8.0          # unexplained points each such sample costs, per camera
+  #   margin: 0.10         # how much further (m) the camera must see than the sample
+  #   erode: 1             # the depth images' nearest reading within this many strided pixels
+  #   fractions: [0.25, 0.5, 0.75]  # where each bone is sampled (fractions of its length)
 
 transport:                 # Zenoh: sensor nodes (`mdcad node`) and the fusion node; docs/distributed.md
   # kind: zenoh            # the only transport

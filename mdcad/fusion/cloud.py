@@ -6,7 +6,23 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["PointCloud"]
+__all__ = ["DepthView", "PointCloud"]
+
+
+@dataclass
+class DepthView:
+    """One camera's strided depth of a group (``cloud.extra["views"]``, the tracker's free
+    space, :mod:`mdcad.tracker.freespace`): ``depth`` ``(h, w)`` metres (0 or NaN: no reading);
+    ``R``, ``t``: world -> camera (``X_c = R X + t``); ``fx, fy, cx, cy`` in the strided
+    image's pixels (pixel (i, j) of it is (stride j, stride i) of the full image)."""
+
+    depth: np.ndarray
+    R: np.ndarray
+    t: np.ndarray
+    fx: float
+    fy: float
+    cx: float
+    cy: float
 
 
 @dataclass

@@ -33,7 +33,7 @@ from typing import Literal
 import numpy as np
 
 from mdcad.errors import ConfigError
-from mdcad.fusion.cloud import PointCloud
+from mdcad.fusion.cloud import DepthView, PointCloud
 from mdcad.fusion.segmentation import (
     KINECT_DEPTH_STEP,
     BackgroundModel,
@@ -380,6 +380,7 @@ class Fusion:
         self._still_start: float | None = None
         self.released = 0  # clusters let go as still (still_release)
         self.scenery = 0  # of those, let go as scenery without a mover (still_scenery)
+        self._depths: dict[str, np.ndarray] = {}  # this group's strided depth per camera read here
 
     @property
     def needed_views(self) -> int:
@@ -487,6 +488,7 @@ class Fusion:
         d = self._valid_depth(tab, depth)
         if d is None:
             return None
+        self._depths[camera] = d  # the group's free-space view (cloud.extra["views"])
         valid = (d > cfg.min_depth) & (d < cfg.max_depth)  # 0, NaN, inf and out of range all fail
         if not valid.any():
             self._skip(tab, "no valid depth reading (all zero, NaN or out of range)")
@@ -547,6 +549,7 @@ class Fusion:
         if unknown:
             raise KeyError(f"frames of cameras not in the rig: {unknown} (rig: {list(self._tables)})")
         names, parts, pixs, ids, skipped, learning = [], [], [], [], {}, []
+        self._depths = {}
         strided: list[np.ndarray] = []  # per contributing camera: its strided depth (the cut-view test)
         self._collect_floor = cfg.floor_fit and self.groups % cfg.floor_fit_every == 0
         self._floor_low = []
@@ -714,12 +717,19 @@ class Fusion:
         miss = tuple(dict.fromkeys([*missing, *(c for c in self._tables if c not in names)]))
         if return_pixels:
             extra["pixels"] = pixels
+        extra["views"] = [self._view(cam, d) for cam, d in self._depths.items()]
         self.groups += 1
         extra["ms"] = (time.perf_counter() - t0) * 1e3
         if clutter is not None:
             extra["static_points"] = int(np.count_nonzero(clutter))
         return PointCloud(points.astype(np.float32, copy=False), cam_ids.astype(np.uint8), float(t), int(seq),
                           tuple(names), miss, float(host_ts), extra, static=clutter)  # fmt: skip
+
+    def _view(self, camera: str, d: np.ndarray) -> DepthView:
+        """The strided depth ``d`` of ``camera`` with its projection (the rays of the points)."""
+        cam, s = self._tables[camera].camera, self.config.stride
+        T = cam.T_camera_world
+        return DepthView(d, T[:3, :3].copy(), T[:3, 3].copy(), cam.fx / s, cam.fy / s, cam.cx / s, cam.cy / s)
 
     def _track_motion(self, first, went_on: bool, t) -> None:
         """``fusion.search_motion``: the horizontal velocity of the person sent first, from the

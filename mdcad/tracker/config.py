@@ -8,7 +8,8 @@ from mdcad.tracker.bodyfit import BodyFitConfig
 
 __all__ = ["TrackerConfig", "DEFAULT_SIGMAS", "FilterConfig", "ProposalsConfig", "HeadingConfig",
            "FeetConfig", "BackwardsConfig", "CrossedLegsConfig", "RedetectConfig", "UnseenConfig",
-           "ClutterConfig", "FacingConfig", "SupportConfig", "GarmentConfig"]
+           "ClutterConfig", "FacingConfig", "SupportConfig", "GarmentConfig",
+           "FreeSpaceConfig"]
 
 #: Per-frame motion-model standard deviations (eq. 6) per partition, in metres for the
 #: pelvis translation and radians for angles, for 30 Hz frames. Ordered as the
@@ -366,6 +367,34 @@ class GarmentConfig:
 
 
 @dataclass
+class FreeSpaceConfig:
+    """``tracker.free_space`` (:mod:`mdcad.tracker.freespace`): where a camera sees through, the
+    body is not. Each scored limb's bones are sampled at ``fractions`` of their length; a sample
+    that a camera of the group sees past by more than ``margin`` (m) costs ``points``
+    unexplained points (eq. 8's value at the threshold each) per such camera. The depth images
+    are eroded by ``erode`` strided pixels (the nearest reading round each pixel).
+
+    enabled: apply it in the limbs' tracking and searches (False, the default).
+    """
+
+    enabled: bool = False
+    points: float = 8.0
+    margin: float = 0.10
+    erode: int = 1
+    fractions: list = field(default_factory=lambda: [0.25, 0.5, 0.75])
+
+    def __post_init__(self):
+        if not isinstance(self.enabled, bool):
+            raise ValueError(f"tracker.free_space.enabled must be true or false, got {self.enabled!r}")
+        _check("free_space", {
+            "points": (self.points >= 0.0, ">= 0"), "margin": (self.margin >= 0.0, ">= 0"),
+            "erode": (isinstance(self.erode, int) and not isinstance(self.erode, bool) and 0 <= self.erode <= 8,
+                      "an integer in [0, 8]"),
+            "fractions": (len(self.fractions) >= 1 and all(0.0 <= f <= 1.0 for f in self.fractions),
+                          "a list of fractions in [0, 1]")})  # fmt: skip
+
+
+@dataclass
 class FacingConfig:
     """The facing cue (``tracker.proposals.facing``): with the lower legs out of view (no point
     lower than the knees of legs hanging straight) and every camera on one side of the person
@@ -439,6 +468,7 @@ class TrackerConfig:
     clutter: the clutter term for points of the static scene (:class:`ClutterConfig`).
     support: the floor carries the body, a prior on the legs (:class:`SupportConfig`).
     garment: a loose garment's points held from the legs (:class:`GarmentConfig`).
+    free_space: where a camera sees through, the limbs are not (:class:`FreeSpaceConfig`).
     candidates: compare the other person-shaped clusters the fusion sends with the cloud
         (``fusion.candidates``): at every (re-)initialisation each is initialised on and the
         best explained kept, and while tracking the cluster nearest the track is followed
@@ -483,6 +513,7 @@ class TrackerConfig:
     clutter: ClutterConfig = field(default_factory=ClutterConfig)
     support: SupportConfig = field(default_factory=SupportConfig)
     garment: GarmentConfig = field(default_factory=GarmentConfig)
+    free_space: FreeSpaceConfig = field(default_factory=FreeSpaceConfig)
     candidates: bool = True
     compare: str = "points"
     candidate_switch: float = 0.3

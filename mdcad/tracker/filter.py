@@ -42,6 +42,7 @@ from mdcad.model.shape import HEAD, ShapeModel
 from mdcad.model.subject import BodyDimensions
 from mdcad.tracker.apf import NormalPool, anneal, anneal_batch
 from mdcad.tracker.config import TrackerConfig
+from mdcad.tracker.freespace import limb_samples
 from mdcad.tracker.state import Hypothesis
 
 __all__ = ["PartitionedFilter", "make_likelihood", "search_limb", "LIMBS", "OTHER_ANKLE", "other_parts_costs",
@@ -197,6 +198,7 @@ class PartitionedFilter:
         self.static: np.ndarray | None = None  # (n,) bool: this frame's points of the static scene
         self.points: np.ndarray | None = None  # (n, 3) this frame's points (the likelihood's)
         self.garment_frames = 0  # frames in which a garment's points were held (tracker.garment)
+        self.free = None  # this frame's FreeSpace (tracker.free_space), or None
         self._garment_frame = -1
         self._garment_cache = None  # (frame, points' id, pelvis, costs): one fit per frame and pelvis
         self.dt_scale = 1.0
@@ -486,14 +488,14 @@ class PartitionedFilter:
                 continue
             if init:
                 (name, dof, _, root, _, ctx), = jobs
-                score = self.limb_score(name, ctx, R_t[0], root)
+                score = self.freed(self.limb_score(name, ctx, R_t[0], root), name, R_t[0], root)
                 if top is not None and name.endswith("leg"):  # each leg stands in an initialisation
                     score = self.supported(score, name, R_t[0], root, scored[name], top)
                 P, est = search_limb(self, score, LOWER[dof], UPPER[dof], layers, CONSTRAIN.get(name))
                 Ps, ests = [P], [est]
             else:
                 names = [j[0] for j in jobs]
-                score = self.limbs_score(jobs, R_t[0])
+                score = self._freed_batch(self.limbs_score(jobs, R_t[0]), jobs, R_t[0])
                 if top is not None and cfg.support.tracking and any(n.endswith("leg") for n in names):
                     score = self._supported_batch(score, jobs, scored, R_t[0], joints, top)
                 # eq. (6): each limb's particles diffused with its sigmas in the first layer
@@ -513,6 +515,47 @@ class PartitionedFilter:
                 h.particles[name] = np.array(P)
         h.x = x
         h.W = W
+
+    # ------------------------------------------------------------------ free space
+    def free_cost(self, name, R_t, root, angles, k=2) -> np.ndarray:
+        """``(m,)`` the free-space cost (nats, as eq. 8's) of limb ``name`` at ``(m, 4)``
+        ``angles``, its first ``k`` parts: ``points`` unexplained points per sample of its
+        bones that a camera sees through (:mod:`mdcad.tracker.freespace`)."""
+        cfg = self.config
+        fs = cfg.free_space
+        a = np.atleast_2d(angles)
+        if self.free is None:
+            return np.zeros(len(a))
+        T, _ = limb_transforms(name, R_t, root, a, self.dims)
+        d = self.dims
+        lengths = (d.upper_arm, d.lower_arm) if name.endswith("arm") else (d.upper_leg, d.lower_leg)
+        X = limb_samples(T[:, :k], lengths[:k], fs.fractions)
+        n = self.free.count(X).sum(axis=1)
+        return fs.points * cfg.alpha**2 / (2.0 * cfg.sigma**2) * n
+
+    def freed(self, score, name, R_t, root):
+        """``score`` (a limb search's, ``(m, 4) -> (m,)`` on ``k`` parts) less the free-space
+        cost of those parts."""
+        if self.free is None:
+            return score
+
+        def freed(p, k=2):
+            return score(p, k=k) - self.free_cost(name, R_t, root, p, k)
+
+        return freed
+
+    def _freed_batch(self, score, jobs, R_t):
+        """``score`` of a tracked batch of limbs less each limb's free-space cost."""
+        if self.free is None:
+            return score
+
+        def freed(p):
+            out = np.array(score(p), dtype=np.float64)
+            for i, (name, _, _, root, _, _) in enumerate(jobs):
+                out[i] -= self.free_cost(name, R_t, root, p[i])
+            return out
+
+        return freed
 
     def supported(self, score, name, R_t, root, n, top, other=np.inf):
         """``score`` (a limb search's log-likelihood, ``(m, 4) -> (m,)``, ``k`` parts) less the

@@ -34,6 +34,7 @@ from mdcad.tracker.body import HEIGHT_RANGE, HeightEstimator, dimensions_from_he
 from mdcad.tracker.bodyfit import BodyFit
 from mdcad.tracker.config import TrackerConfig
 from mdcad.tracker.filter import LIMBS, PartitionedFilter, make_likelihood
+from mdcad.tracker.freespace import FreeSpace
 from mdcad.tracker.init import Initialiser
 from mdcad.tracker.pose import PoseEstimate
 from mdcad.tracker.proposals.backwards import WalkingBackwards
@@ -209,6 +210,11 @@ class Tracker:
         filt.frame = self.frames
         pts, static = self._thin(cloud.points, cloud.static)
         self._clouds = [(pts, static, None)]
+        filt.free = None  # where the group's cameras see through (tracker.free_space)
+        fs = cfg.free_space
+        if fs.enabled and cloud.extra and cloud.extra.get("views"):
+            free = FreeSpace(cloud.extra["views"], fs.margin, fs.erode)
+            filt.free = free if free else None
         self.follow_hint = None
         # a cloud the fusion took afresh (tracker.new_person): searched at its first lost frame,
         # and never traded for the candidate nearest the track (the nearness is to the cluster let go)

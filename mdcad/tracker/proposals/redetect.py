@@ -93,7 +93,8 @@ class Redetect(Proposal):
             wait = self._wait.get(name, (0, 0))
             if frame.index < wait[0]:
                 continue  # a recent search found nothing better: back off
-            score = filt.limb_score(name, filt.prepare(idx, base[idx]), R_t[0], root)  # the whole reach
+            score = filt.freed(filt.limb_score(name, filt.prepare(idx, base[idx]), R_t[0], root), name, R_t[0],
+                               root)  # the whole reach  # fmt: skip
             if top is not None and name in OTHER_ANKLE:  # the floor carries the body (tracker.support)
                 other = filt.fk(x).joints[0][JOINT_INDEX[OTHER_ANKLE[name]], 2]
                 score = filt.supported(score, name, R_t[0], root, len(idx), top, other)
