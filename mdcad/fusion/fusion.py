@@ -795,12 +795,10 @@ class Fusion:
                 return self._let_go_scenery(points, labels, first, people, w, t, begin)
             return people
         other = max(movers, key=lambda c: c.size)
-        self.static.mark(points[labels == first.label], t, grow=cfg.still_grow)
-        first.person = False
+        self._let_go(points, labels, first, t)
         log.info("let go of a still cluster at (%.2f, %.2f) (moved in %d of %d groups over %.1f s) for one "
                  "that moves at (%.2f, %.2f)", first.centroid[0], first.centroid[1], w.moved, w.groups,
                  t - begin, other.centroid[0], other.centroid[1])  # fmt: skip
-        self.released += 1
         self.previous = other.centroid.copy()
         self._watched = _Watched(t, other.centroid.copy())
         return [other] + [c for c in people if c is not first and c is not other]
@@ -834,17 +832,22 @@ class Fusion:
             self.floor_n, self.floor_d = n, float(d)
             self.floor_fits += 1
 
+    def _let_go(self, points, labels, first, t) -> None:
+        """A still cluster let go (``still_release``, ``still_scenery``): its voxels and those
+        ``still_grow`` round them become static scene, so it is no longer person-shaped."""
+        self.static.mark(points[labels == first.label], t, grow=self.config.still_grow)
+        first.person = False
+        self.released += 1
+
     def _let_go_scenery(self, points, labels, first, people, w, t, begin):
         """``fusion.still_scenery``: the still cluster sent first hardly moved at all (its mean
         moving share below ``still_scenery``): scenery, let go without waiting for a mover. Its
         voxels become static (as a release's) and the next person-shaped cluster, or none, is
         sent."""
-        self.static.mark(points[labels == first.label], t, grow=self.config.still_grow)
-        first.person = False
+        self._let_go(points, labels, first, t)
         rest = [c for c in people if c is not first]
         log.info("let go of a still cluster at (%.2f, %.2f) as scenery (mean moving share %.3f over %.1f s)",
                  first.centroid[0], first.centroid[1], w.share / w.groups, t - begin)  # fmt: skip
-        self.released += 1
         self.scenery += 1
         self._watched = None
         self._last_box = None  # not followed out of the common view either

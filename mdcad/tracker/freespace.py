@@ -8,8 +8,8 @@ points: along every ray, nothing lies nearer the camera than the surface it meas
 axis seen by a camera at depth ``z`` where that camera measured ``d > z + margin`` (the wall, the
 floor, the room behind) is in free space; the part cannot be there.
 
-For each pose the axes of the scored parts are sampled at ``samples`` points (fractions of the
-bone between its joints) and projected into every camera of the group (pinhole, the fusion's own
+For each pose the axes of the scored parts are sampled at ``fractions`` of the bone between
+its joints and projected into every camera of the group (pinhole, the fusion's own
 rays: the same intrinsics that made the points). A sample costs ``points`` unexplained points
 (``points * alpha^2 / (2 sigma^2)`` nats, eq. 8's value at the threshold) for each camera that
 sees through it. The depth images are the fusion's strided ones, eroded (the nearest reading in
@@ -21,11 +21,10 @@ garment, behind the body or outside every view: the term can only say where the 
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
-from mdcad.fusion.cloud import DepthView
-
-__all__ = ["DepthView", "FreeSpace", "limb_samples"]
+__all__ = ["FreeSpace", "limb_samples"]
 
 
 def _erode(depth: np.ndarray, k: int) -> np.ndarray:
@@ -35,25 +34,17 @@ def _erode(depth: np.ndarray, k: int) -> np.ndarray:
     d[d < 0] = 0.0
     if k <= 0:
         return d
-    h, w = d.shape
+    kernel = np.ones((2 * k + 1, 2 * k + 1), np.uint8)
     big = np.where(d > 0, d, np.float32(np.inf))
-    pad = np.pad(big, k, mode="edge")
-    out = pad[k : k + h, k : k + w].copy()
-    for di in range(-k, k + 1):
-        for dj in range(-k, k + 1):
-            if di or dj:
-                np.minimum(out, pad[k + di : k + di + h, k + dj : k + dj + w], out=out)
-    zero = np.pad(d <= 0, k, mode="constant", constant_values=False)
-    hole = np.zeros((h, w), bool)
-    for di in range(-k, k + 1):
-        for dj in range(-k, k + 1):
-            hole |= zero[k + di : k + di + h, k + dj : k + dj + w]
-    out[hole | ~np.isfinite(out)] = 0.0
+    out = cv2.erode(big, kernel, borderType=cv2.BORDER_REPLICATE)  # the window's minimum
+    hole = cv2.dilate((d <= 0).astype(np.uint8), kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0)
+    out[(hole > 0) | ~np.isfinite(out)] = 0.0
     return out
 
 
 class FreeSpace:
-    """The cameras of one group as free-space evidence. ``views``: :class:`DepthView`;
+    """The cameras of one group as free-space evidence. ``views``:
+    :class:`~mdcad.fusion.cloud.DepthView` (``cloud.extra["views"]``);
     ``margin``: how much further (m) a camera must see than a sample for it to be free;
     ``erode``: the window's half-width (strided pixels)."""
 
