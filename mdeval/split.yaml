@@ -97,3 +97,17 @@ looked_at:
       read run by run with fusion.still_scenery at 0.015 (chosen on the development part): the
       person, standing still for the first second, was let go as scenery (0.138 -> 0.434 m, lost
       0.6 -> 44.8 %); the rule was then left off by default
+  - item: dataset-2_run_youthful_001_w9003_t102
+    date: "2026-12-24"
+    reason: >-
+      the wrong-heading share of the test part at ff7a269 was printed run by run (samples facing
+      more than 1 rad off, their errors) while choosing the next work; no default was changed on it
+  - item: dataset-2_walk-turn-left_exhausted_001_w9008_t101
+    date: "2026-12-24"
+    reason: the same printing as the item above
+  - item: dataset-2_walk-turn-right_exhausted_001_w9001_t102
+    date: "2026-12-24"
+    reason: the same printing as the item above
+  - item: dataset-2_walk-turn-right_masculine_001_w9007_t103
+    date: "2026-12-24"
+    reason: the same printing as the item above
