@@ -197,6 +197,7 @@ tracker:                   # annealed partitioned particle filter (paper IV)
   # alpha: 1.0             # data-association threshold of the scaled signed distance (eq. 9)
   # sigma: 0.35            # std of the scaled signed distance (eq. 8)
   # max_points: 2500       # the cloud is thinned to this many points per frame
+  # thin_by_area: false    # ...each point weighted by the surface it stands for, (range / focal length)^2
   # torso_points: 500      # the torso partition is scored on a random subset of this many points (0 = all)
   # limb_margin: 0.25      # a limb is scored on the points this close (m) to its previous bones (0 = its reach)
   # velocity: 0.5          # fraction of particles moved by the recent velocity before the random walk

@@ -438,6 +438,10 @@ class TrackerConfig:
     sigmas: eq. (6) per-partition standard deviations (see DEFAULT_SIGMAS).
     alpha, sigma: association threshold and std of the scaled signed distance (eq. 8, 9).
     max_points: the fused cloud is randomly thinned to this many points per frame.
+    thin_by_area: that thinning keeps each point with a weight in proportion to the surface
+        it stands for (its range to its camera squared over the focal length squared), so that
+        a camera near the person, whose pixels sample the body densely, does not crowd out a
+        far one's points (False: every point alike).
     torso_points: the torso partition is scored on a random subset of this many of the
         points the parts it holds fixed do not explain (0 = all of those).
     limb_margin: a limb partition is scored on the points within this distance (m) of the
@@ -496,6 +500,7 @@ class TrackerConfig:
     alpha: float = 1.0
     sigma: float = 0.35
     max_points: int = 2500
+    thin_by_area: bool = False
     torso_points: int = 500
     limb_margin: float = 0.25
     velocity: float = 0.5

@@ -92,6 +92,8 @@ class Tracker:
         self.initialiser = Initialiser(self.filter, self.unseen)
         self.feet = FeetCue(p.feet, self.filter)
         self.facing = FacingCue(p.facing, self.filter, list(cameras or []))
+        # tracker.thin_by_area: where each camera stands and its focal length (by name)
+        self._cams = {c.name: (np.asarray(c.position, np.float32), 0.5 * (c.fx + c.fy)) for c in cameras or ()}
         self.redetect = Redetect(p.redetect, self.filter)
         self.crossed_legs = CrossedLegs(p.crossed_legs, self.filter)
         self.race = HeadingRace(p.heading, self.filter, self.feet, self.redetect, self.initialiser.facing,
@@ -208,7 +210,7 @@ class Tracker:
         cfg, filt = self.config, self.filter
         self.frames += 1
         filt.frame = self.frames
-        pts, static = self._thin(cloud.points, cloud.static)
+        pts, static = self._thin(cloud.points, cloud.static, ids=cloud.camera_ids, names=cloud.cameras)
         self._clouds = [(pts, static, None)]
         filt.free = None  # where the group's cameras see through (tracker.free_space)
         fs = cfg.free_space
@@ -223,7 +225,7 @@ class Tracker:
             # thinned by a generator of their own: the track's draws stay those of the cloud alone
             crng = np.random.default_rng((cfg.seed, 2, self.frames))
             for c in cloud.extra.get("candidates", ()) if cloud.extra else ():
-                cp, cs = self._thin(c["points"], c.get("static"), crng)
+                cp, cs = self._thin(c["points"], c.get("static"), crng, c.get("camera_ids"), cloud.cameras)
                 if len(cp) >= cfg.filter.min_points:
                     self._clouds.append((cp, cs, np.asarray(c["centroid"], dtype=np.float64)))
             if self.h is not None and len(self._clouds) > 1 and not fresh:
@@ -324,20 +326,45 @@ class Tracker:
             self._anchor = (self.h.x[:2].copy(), pts)
 
     # ------------------------------------------------------------------ which cluster
-    def _thin(self, points, static, rng=None) -> tuple[np.ndarray, np.ndarray | None]:
+    def _thin(self, points, static, rng=None, ids=None, names=()) -> tuple[np.ndarray, np.ndarray | None]:
         """The finite points of a cluster thinned to ``max_points`` (a seeded subset: ``rng``, by
-        default the filter's), and their static-scene flags (the clutter term) or None."""
+        default the filter's), and their static-scene flags (the clutter term) or None.
+        ``ids``/``names``: each point's camera (``PointCloud.camera_ids`` and ``cameras``), for
+        ``tracker.thin_by_area``."""
         cfg = self.config
         pts = np.asarray(points, dtype=np.float32)
         sel = np.flatnonzero(np.all(np.isfinite(pts), axis=1))
         if len(sel) > cfg.max_points:
             rng = rng if rng is not None else self.filter.rng
-            sel = sel[np.sort(rng.choice(len(sel), cfg.max_points, replace=False))]
+            area = self._areas(pts[sel], ids[sel] if ids is not None and len(ids) == len(pts) else None, names) \
+                if cfg.thin_by_area else None  # fmt: skip
+            if area is None:
+                sel = sel[np.sort(rng.choice(len(sel), cfg.max_points, replace=False))]
+            else:  # a weighted sample without replacement (exponential keys over the weights)
+                keys = rng.standard_exponential(len(sel)) / area
+                sel = sel[np.sort(np.argpartition(keys, cfg.max_points)[: cfg.max_points])]
         out = None
         if cfg.clutter.enabled and static is not None and len(static) == len(pts):
             out = np.asarray(static, dtype=bool)[sel]
             out = out if out.any() else None
         return pts[sel], out
+
+    def _areas(self, pts: np.ndarray, ids, names) -> np.ndarray | None:
+        """The surface each point stands for, up to a common factor: (range / focal length)^2
+        to the camera that saw it (its pixel's footprint; the incidence left out), or to the
+        nearest camera when the points' cameras are not known. None without the rig's cameras."""
+        if not self._cams:
+            return None
+        cams = [self._cams.get(n) for n in names] if ids is not None and names else []
+        if ids is not None and cams and all(c is not None for c in cams):
+            pos = np.stack([c[0] for c in cams])[ids]
+            f = np.array([c[1] for c in cams], np.float32)[ids]
+            return np.maximum(np.sum((pts - pos) ** 2, axis=1), 1e-4) / (f * f)
+        pos = np.stack([c[0] for c in self._cams.values()])
+        f = np.array([c[1] for c in self._cams.values()], np.float32)
+        d2 = np.sum((pts[:, None, :] - pos[None]) ** 2, axis=2)
+        j = np.argmin(d2, axis=1)
+        return np.maximum(d2[np.arange(len(pts)), j], 1e-4) / (f[j] * f[j])
 
     def _set_points(self, pts: np.ndarray, static: np.ndarray | None) -> None:
         """The points the likelihood scores; the static scene's floored (the clutter term, eq. 8)."""

@@ -88,3 +88,47 @@ def test_body_fit_moves_the_trunk_towards_the_cloud_while_tracking():
         tr.step(cloud(x, seq=i, t=i / 30))
     assert tr.bodyfit.updates >= 2 and "fit" in tr.body_report
     assert tr.shape.parts[0].b_left > start * 1.05
+
+
+def _near_and_far_cloud():
+    """9000 points 1 m from camera 0 and 250 points 6 m from camera 1 (a person next to one camera
+    of the rig, the other camera across the room)."""
+    rng = np.random.default_rng(5)
+    p0, p1 = CAMS[0].position, CAMS[1].position
+    near = p0 + (rng.normal(size=(9000, 3)) * 0.05 + (1.0, 0, 0)) @ np.eye(3)
+    far = p1 + rng.normal(size=(250, 3)) * 0.05
+    far = p1 + (far - p1) / np.linalg.norm(far - p1, axis=1, keepdims=True) * 6.0
+    pts = np.vstack([near, far]).astype(np.float32)
+    ids = np.r_[np.zeros(9000, np.uint8), np.ones(250, np.uint8)]
+    return PointCloud(pts, ids, t=0.0, cameras=(CAMS[0].name, CAMS[1].name))
+
+
+def test_thinning_by_area_keeps_the_far_cameras_points():
+    c = _near_and_far_cloud()
+    kept = {}
+    for on in (False, True):
+        tr, _ = _tracker(cfg(max_points=2500, thin_by_area=on))
+        pts, _ = tr._thin(c.points, None, np.random.default_rng(0), c.camera_ids, c.cameras)
+        assert len(pts) == 2500 and len(np.unique(pts, axis=0)) == 2500  # without replacement
+        far = np.linalg.norm(pts - CAMS[0].position, axis=1) > 2.0  # not the near cluster
+        kept[on] = int(far.sum())
+    # uniformly, the far camera keeps its share of the count (250 x 2500 / 9250 ~ 68); by area
+    # (weights 36 to 1), nearly all of its 250
+    assert 40 < kept[False] < 100
+    assert kept[True] > 200
+    # without camera ids, the nearest camera stands in for each point's own: the same here
+    tr, _ = _tracker(cfg(max_points=2500, thin_by_area=True))
+    pts, _ = tr._thin(c.points, None, np.random.default_rng(0))
+    assert int((np.linalg.norm(pts - CAMS[0].position, axis=1) > 2.0).sum()) > 200
+
+
+def test_thinning_by_area_off_or_below_max_points_takes_every_point_alike():
+    c = _near_and_far_cloud()
+    a, _ = _tracker(cfg(max_points=2500))
+    b, _ = _tracker(cfg(max_points=2500, thin_by_area=False))
+    pa, _ = a._thin(c.points, None, np.random.default_rng(1), c.camera_ids, c.cameras)
+    pb, _ = b._thin(c.points, None, np.random.default_rng(1))
+    np.testing.assert_array_equal(pa, pb)
+    t, _ = _tracker(cfg(max_points=20000, thin_by_area=True))
+    pt, _ = t._thin(c.points, None, np.random.default_rng(1), c.camera_ids, c.cameras)
+    np.testing.assert_array_equal(pt, c.points)
