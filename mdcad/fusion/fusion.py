@@ -678,7 +678,8 @@ class Fusion:
                 for c in people[1 : 1 + cfg.candidates]:
                     m = attach_parts(points, labels, c, clusters, cfg.attach_margin, others=full)
                     cp = points[m].astype(np.float32)
-                    cands.append({"centroid": c.centroid.copy(), "points": cp, "camera_ids": cam_ids[m],
+                    cands.append({"centroid": c.centroid.copy(), "points": cp,
+                                  "camera_ids": cam_ids[m], "cameras": tuple(names),  # ids index these names
                                   "static": None if self.static is None else self.static.lookup(cp, t)})  # fmt: skip
                 if cands:
                     extra["candidates"] = cands

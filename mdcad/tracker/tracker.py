@@ -225,7 +225,7 @@ class Tracker:
             # thinned by a generator of their own: the track's draws stay those of the cloud alone
             crng = np.random.default_rng((cfg.seed, 2, self.frames))
             for c in cloud.extra.get("candidates", ()) if cloud.extra else ():
-                cp, cs = self._thin(c["points"], c.get("static"), crng, c.get("camera_ids"), cloud.cameras)
+                cp, cs = self._thin(c["points"], c.get("static"), crng, c.get("camera_ids"), c.get("cameras", ()))
                 if len(cp) >= cfg.filter.min_points:
                     self._clouds.append((cp, cs, np.asarray(c["centroid"], dtype=np.float64)))
             if self.h is not None and len(self._clouds) > 1 and not fresh:
@@ -356,7 +356,7 @@ class Tracker:
         if not self._cams:
             return None
         cams = [self._cams.get(n) for n in names] if ids is not None and names else []
-        if ids is not None and cams and all(c is not None for c in cams):
+        if ids is not None and cams and all(c is not None for c in cams) and int(np.max(ids)) < len(cams):
             pos = np.stack([c[0] for c in cams])[ids]
             f = np.array([c[1] for c in cams], np.float32)[ids]
             return np.maximum(np.sum((pts - pos) ** 2, axis=1), 1e-4) / (f * f)

@@ -456,6 +456,9 @@ def test_other_people_go_with_the_cloud_as_candidates_and_follow_switches(scene2
     (cand,) = cloud.extra["candidates"]
     assert abs(cand["centroid"][1] - 0.9) < 0.15 and abs(cand["points"][:, 1].mean() - 0.9) < 0.15
     assert cand["static"] is not None and len(cand["static"]) == len(cand["points"])
+    # its points' cameras: ids into its own list of names (tracker.thin_by_area)
+    assert len(cand["camera_ids"]) == len(cand["points"]) and set(cand["cameras"]) == {c.name for c in cams}
+    assert int(cand["camera_ids"].max()) < len(cand["cameras"])
     fusion.follow(cand["centroid"])  # the tracker took the other person
     cloud = fusion.fuse(depths)
     assert abs(cloud.points[:, 1].mean() - 0.9) < 0.15

@@ -132,3 +132,13 @@ def test_thinning_by_area_off_or_below_max_points_takes_every_point_alike():
     t, _ = _tracker(cfg(max_points=20000, thin_by_area=True))
     pt, _ = t._thin(c.points, None, np.random.default_rng(1), c.camera_ids, c.cameras)
     np.testing.assert_array_equal(pt, c.points)
+
+
+def test_thinning_by_area_with_ids_beyond_the_names_falls_back_to_the_nearest_camera():
+    # a candidate's ids index the fusion's camera list before the cloud's own is compacted; ids
+    # that the names given do not cover are not trusted
+    c = _near_and_far_cloud()
+    tr, _ = _tracker(cfg(max_points=2500, thin_by_area=True))
+    pts, _ = tr._thin(c.points, None, np.random.default_rng(0), c.camera_ids, (CAMS[0].name,))
+    assert len(pts) == 2500
+    assert int((np.linalg.norm(pts - CAMS[0].position, axis=1) > 2.0).sum()) > 200
