@@ -157,6 +157,9 @@ fusion:                    # depth -> one segmented person cloud in the world fr
   #                        # readings within its box (grown by view_rescue) stay, one camera's view of the person (0 = off)
   # follow_nearest: true   # ...and with no person left in the common view, the person-sized cluster nearest the
   #                        # last cloud is the person (false: the largest, none when wider than a person)
+  # view_acquire: false    # with nobody in the common view, a person-shaped cluster in front of what each pixel
+  #                        # saw farthest is taken once it has walked view_acquire_move_m (docs/fusion.md)
+  # view_acquire_move_m: 0.3
   # floor_fit: true        # fit the floor plane (RANSAC) and crop floor_height above it, not above z = 0
   # floor_fit_every: 15    # groups between two floor fits
   # floor_fit_band: 0.12   # a fit uses the points within this of the current floor plane

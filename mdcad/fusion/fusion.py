@@ -219,6 +219,15 @@ class FusionConfig:
     # gesture repeated in place settles its voxels over the seconds, and the mean falls
     still_scenery: float = 0.0
     still_scenery_s: float = 0.5
+    # acquisition outside the common view: with no person sent and none followed, a person-shaped
+    # cluster of the readings outside the common view that lie in front of the farthest reading
+    # their pixel has had (by background_margin + background_k z^2: a per-pixel background the
+    # fusion keeps while it is on, so furniture, walls and what a passer-by uncovers are not in
+    # front of it) is watched and taken for the person once it has walked view_acquire_move_m
+    # (False: off; the view test keeps the room out, and someone first seen by one camera only
+    # is not taken)
+    view_acquire: bool = False
+    view_acquire_move_m: float = 0.3  # ...and that has walked this far since it was first seen (noise does not)
 
     @property
     def stride(self) -> int:
@@ -251,7 +260,7 @@ class FusionConfig:
                     "floor_fit_band", "floor_fit_max_tilt_deg", "floor_fit_max_shift",
                     "static_person_max", "still_window_s", "still_max", "moving_min", "still_gap_s",
                     "still_after_s", "still_settle_s", "cluster_above", "hold_s", "search_max_speed",
-                    "still_scenery", "still_scenery_s"):  # fmt: skip
+                    "still_scenery", "still_scenery_s", "view_acquire_move_m"):  # fmt: skip
             v = getattr(self, key)
             positive = key not in (
                 "min_depth",
@@ -381,6 +390,10 @@ class Fusion:
         self.released = 0  # clusters let go as still (still_release)
         self.scenery = 0  # of those, let go as scenery without a mover (still_scenery)
         self._depths: dict[str, np.ndarray] = {}  # this group's strided depth per camera read here
+        # view_acquire: per camera the farthest valid reading each strided pixel has had
+        self._farthest: dict[str, np.ndarray] | None = {} if cfg.view_acquire and cfg.segment else None
+        self._acquire_seen: tuple | None = None  # the cluster watched: (first centroid, last centroid, last t)
+        self.acquired = 0  # people taken outside the common view (view_acquire)
 
     @property
     def needed_views(self) -> int:
@@ -590,6 +603,8 @@ class Fusion:
                 continue
             if out:
                 outside.append((len(names), *out[0]))
+            if self._farthest is not None:
+                self._remember_farthest(cam)
             pts, pix = res
             if cfg.method == "voxel":
                 pts = _voxel_centroids(pts, cfg.voxel_size)
@@ -701,6 +716,16 @@ class Fusion:
                 points = np.concatenate([points, more[0]])
                 cam_ids = np.concatenate([cam_ids, more[1]])
                 pixels = np.concatenate([pixels, more[2]])
+        elif cfg.segment and outside and self._farthest is not None and not len(points):
+            got = self._acquire(outside, t)
+            if got is not None:
+                points, cam_ids, pixels = got
+                extra["acquired"] = True
+                extra["new_person"] = True
+                self.acquired += 1
+                if cfg.hold_s > 0:
+                    self.previous = points.mean(axis=0).astype(np.float64)
+                    self._seen_t = t
         if cfg.segment and cfg.view_follow_s > 0 and len(points) >= cfg.min_cluster_points:
             cols = points.T
             self._last_box = (cols.min(axis=1).astype(np.float64), cols.max(axis=1).astype(np.float64), t,
@@ -981,6 +1006,82 @@ class Fusion:
         if not joined.any():
             return None
         return cand[joined], np.concatenate(got_i)[joined], np.concatenate(got_x)[joined]
+
+    def _remember_farthest(self, cam: str) -> None:
+        """``view_acquire``: keep the farthest valid reading of each strided pixel of ``cam``."""
+        cfg = self.config
+        d = self._depths[cam]
+        d = np.where((d > cfg.min_depth) & (d < cfg.max_depth), d, 0).astype(np.float32)
+        far = self._farthest.get(cam)
+        self._farthest[cam] = d if far is None or far.shape != d.shape else np.maximum(far, d)
+
+    def _acquire(self, outside: list, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """``view_acquire``: the person among the readings outside the common view, when the
+        common view sends nobody and nobody is followed out of it. Of the cameras' readings (in
+        the common view or not: ``outside`` names the cameras and their depth), only those in front of
+        the farthest their pixel has had (``_farthest``, by ``background_margin`` +
+        ``background_k`` z^2, the depth noise) are clustered (as the common view's:
+        :func:`clusters_above`, :func:`describe_clusters`); the largest person-shaped cluster
+        is watched from call to call (the nearest within ``search_radius`` plus
+        ``search_max_speed`` times the time since) and taken once it has walked
+        ``view_acquire_move_m`` from where it was first seen: a chair put down in front of the
+        wall stays put. While the person who left is held (``hold_s``), only a cluster within
+        ``search_radius`` plus ``search_max_speed`` times the time since they were seen.
+        ``(points, camera ids, pixels)`` or None."""
+        cfg = self.config
+        held = cfg.hold_s > 0 and self._had_t is not None and 0 <= t - self._had_t <= cfg.hold_s
+        reach_held = None  # while the person who left is held, only as far as they could have walked
+        if held and self.previous is not None and self._seen_t is not None:
+            reach_held = cfg.search_radius + cfg.search_max_speed * max(0.0, t - self._seen_t)
+        got_p, got_i, got_x = [], [], []
+        for index, tab, d, mask in outside:
+            far = self._farthest.get(tab.camera.name)
+            if far is None or far.shape != d.shape:
+                continue
+            # the camera's every valid reading, not only those outside the common view: a person
+            # astride its edge has part of the body inside it, which the common view's
+            # clustering did not find person-shaped
+            valid = (d > cfg.min_depth) & (d < cfg.max_depth)
+            if tab.background is not None and tab.background.ready:
+                valid &= tab.background.foreground(d)
+            front = valid & (d < far - (cfg.background_margin + cfg.background_k * d * d))
+            if not front.any():
+                continue
+            pts, pix = self._world(tab, d, front)
+            if cfg.method == "voxel":
+                pts = _voxel_centroids(pts, cfg.voxel_size)
+                pix = np.zeros((len(pts), 2), np.int32)
+            got_p.append(pts)
+            got_x.append(pix)
+            got_i.append(np.full(len(pts), index, np.uint8))
+        seen, self._acquire_seen = self._acquire_seen, None
+        pts = np.concatenate(got_p) if got_p else np.zeros((0, 3), np.float32)
+        if len(pts) < cfg.min_cluster_points:
+            return None
+        heights = pts @ self.floor_n.astype(np.float32) + np.float32(self.floor_d)
+        labels, count = clusters_above(pts, heights, cfg.cluster_tolerance, cfg.cluster_above)
+        clusters = describe_clusters(pts, labels, count, min_points=cfg.min_cluster_points,
+                                     min_height=cfg.person_min_height, max_height=cfg.person_max_height,
+                                     max_width=cfg.person_max_width,
+                                     max_bottom=cfg.person_max_bottom)  # fmt: skip
+        people = [c for c in clusters if c.person]  # largest first
+        if held:
+            people = [c for c in people if reach_held is not None
+                      and float(np.hypot(*(c.centroid[:2] - self.previous[:2]))) <= reach_held]  # fmt: skip
+        if not people:
+            return None
+        if seen is not None:  # the one watched went on: the nearest within a walk's reach
+            reach = cfg.search_radius + cfg.search_max_speed * max(0.0, t - seen[2])
+            c = min(people, key=lambda k: float(np.hypot(*(k.centroid[:2] - seen[1][:2]))))
+            if float(np.hypot(*(c.centroid[:2] - seen[1][:2]))) <= reach:
+                if float(np.hypot(*(c.centroid[:2] - seen[0][:2]))) >= cfg.view_acquire_move_m:
+                    take = attach_parts(pts, labels, c, clusters, cfg.attach_margin,
+                                        others=[k.label for k in people])  # fmt: skip
+                    return pts[take], np.concatenate(got_i)[take], np.concatenate(got_x)[take]
+                self._acquire_seen = (seen[0], c.centroid.copy(), t)
+                return None
+        self._acquire_seen = (people[0].centroid.copy(), people[0].centroid.copy(), t)
+        return None
 
     def _followed_cluster(self, cand: np.ndarray, labels: np.ndarray, count: int, last: tuple,
                           t: float | None = None) -> np.ndarray | None:

@@ -953,3 +953,37 @@ def test_follow_takes_the_cluster_nearest_the_last_cloud_not_the_largest(scene2)
     lf, cf = euclidean_clusters(far, 0.1, 1)
     assert Fusion(cams, FusionConfig())._followed_cluster(far, lf, cf, last, t=0.1) is None  # 1 m > 0.9
     assert Fusion(cams, FusionConfig())._followed_cluster(far, lf, cf, last, t=0.2).sum() == 1500  # < 1.3
+
+
+def test_view_acquire_takes_a_person_who_walks_outside_the_common_view_and_nothing_that_stands():
+    """Someone first seen by one camera only (outside cam0's view, whole in cam1's) is never in
+    the working volume, so nobody is sent; with ``view_acquire`` the readings in front of the
+    farthest their pixel has had are clustered, and the person is taken once they have walked
+    ``view_acquire_move_m``, then followed. The same person standing still is never taken: the
+    first frames are all background."""
+    cams = rig(2)
+    walk = [(1.6 - 0.05 * i, 1.3) for i in range(14)]  # 39-50 deg off cam0's axis, in cam1's view
+    stand = [walk[0]] * 14
+    got = {}
+    for name, path, on in (("off", walk, False), ("walk", walk, True), ("stand", stand, True)):
+        fusion = Fusion(cams, FusionConfig(view_acquire=on, view_acquire_move_m=0.3))
+        clouds = []
+        for i, xy in enumerate(path):
+            rendered = {c.name: render(c, people=(xy,), table=False) for c in cams}
+            depths = {k: v[0] for k, v in rendered.items()}
+            clouds.append((fusion.fuse(depths, t=i / 30, seq=i, return_pixels=True),
+                           {k: v[1] for k, v in rendered.items()}, depths))  # fmt: skip
+        got[name] = (clouds, fusion)
+    assert all(len(c) < 30 for c, _, _ in got["off"][0])
+    assert all(len(c) < 30 for c, _, _ in got["stand"][0]) and got["stand"][1].acquired == 0
+    clouds, fusion = got["walk"]
+    first = next(i for i, (c, _, _) in enumerate(clouds) if c.extra.get("acquired"))
+    assert fusion.acquired == 1 and 6 <= first <= 11  # once 0.3 m walked (0.05 m a frame), not before
+    cloud, labels, depths = clouds[first]
+    assert cloud.extra.get("new_person") and len(cloud) > 300 and cloud.cameras == ("cam1",)
+    prec, rec = precision_recall(cloud, labels, depths, FusionConfig().stride)
+    assert prec >= 0.99 and rec >= 0.95
+    assert np.linalg.norm(np.median(cloud.points[:, :2], axis=0) - walk[first]) < 0.2
+    assert all(c.extra.get("followed") for c, _, _ in clouds[first + 1 :])  # the rescue follows from there
+    with pytest.raises(ValueError, match="view_acquire_move_m"):
+        FusionConfig(view_acquire_move_m=-1.0)
