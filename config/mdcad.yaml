@@ -160,6 +160,8 @@ fusion:                    # depth -> one segmented person cloud in the world fr
   # view_acquire: false    # with nobody in the common view, a person-shaped cluster in front of what each pixel
   #                        # saw farthest is taken once it has walked view_acquire_move_m (docs/fusion.md)
   # view_acquire_move_m: 0.3
+  # follow_front: 0.0      # the follow out of the common view passes over clusters with less than this share
+  #                        # in front of what their pixels saw farthest: furniture (0 = off; docs/fusion.md)
   # floor_fit: true        # fit the floor plane (RANSAC) and crop floor_height above it, not above z = 0
   # floor_fit_every: 15    # groups between two floor fits
   # floor_fit_band: 0.12   # a fit uses the points within this of the current floor plane

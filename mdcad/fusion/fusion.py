@@ -228,6 +228,10 @@ class FusionConfig:
     # is not taken)
     view_acquire: bool = False
     view_acquire_move_m: float = 0.3  # ...and that has walked this far since it was first seen (noise does not)
+    # the follow out of the common view takes only a cluster with at least this share of its
+    # points in front of the farthest reading their pixel has had (the per-pixel background of
+    # view_acquire, kept while either is on): furniture the person walks past is not (0: off)
+    follow_front: float = 0.0
 
     @property
     def stride(self) -> int:
@@ -282,6 +286,7 @@ class FusionConfig:
                 "still_settle_s",
                 "still_scenery",
                 "still_scenery_s",
+                "follow_front",
                 "cluster_above",
                 "hold_s",
             )
@@ -391,7 +396,8 @@ class Fusion:
         self.scenery = 0  # of those, let go as scenery without a mover (still_scenery)
         self._depths: dict[str, np.ndarray] = {}  # this group's strided depth per camera read here
         # view_acquire: per camera the farthest valid reading each strided pixel has had
-        self._farthest: dict[str, np.ndarray] | None = {} if cfg.view_acquire and cfg.segment else None
+        self._farthest: dict[str, np.ndarray] | None = \
+            {} if (cfg.view_acquire or cfg.follow_front > 0) and cfg.segment else None  # fmt: skip
         self._acquire_seen: tuple | None = None  # the cluster watched: (first centroid, last centroid, last t)
         self.acquired = 0  # people taken outside the common view (view_acquire)
 
@@ -716,7 +722,7 @@ class Fusion:
                 points = np.concatenate([points, more[0]])
                 cam_ids = np.concatenate([cam_ids, more[1]])
                 pixels = np.concatenate([pixels, more[2]])
-        elif cfg.segment and outside and self._farthest is not None and not len(points):
+        elif cfg.segment and outside and cfg.view_acquire and self._farthest is not None and not len(points):
             got = self._acquire(outside, t)
             if got is not None:
                 points, cam_ids, pixels = got
@@ -964,6 +970,7 @@ class Fusion:
         top = hi[2] + 1.0 if cfg.ceiling is None else cfg.ceiling
         corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (bottom, top)])
         got_p, got_i, got_x = [], [], []
+        front_of = [] if cfg.follow_front > 0 and self._farthest is not None and not len(person) else None
         stride = cfg.stride
         for index, tab, d, mask in outside:
             cam = tab.camera
@@ -986,21 +993,26 @@ class Fusion:
             box = np.all((pts[:, :2] >= lo[:2]) & (pts[:, :2] <= hi[:2]), axis=1)
             if box.any():
                 pts, pix = pts[box], pix[box]
+                if front_of is not None:
+                    front_of.append(self._in_front(tab, d, pix))
                 if cfg.method == "voxel":
                     pts = _voxel_centroids(pts, cfg.voxel_size)
                     pix = np.zeros((len(pts), 2), np.int32)
+                    if front_of is not None:
+                        front_of[-1] = np.ones(len(pts), bool)  # no pixels: not judged
                 got_p.append(pts)
                 got_x.append(pix)
                 got_i.append(np.full(len(pts), index, np.uint8))
         if not got_p:
             return None
         cand = np.concatenate(got_p)
+        front = np.concatenate(front_of) if front_of is not None else None
         if len(person):
             labels, _ = euclidean_clusters(np.concatenate([person, cand]), cfg.cluster_tolerance, 1)
             joined = np.isin(labels[len(person):], np.unique(labels[: len(person)]))
         else:
             labels, count = euclidean_clusters(cand, cfg.cluster_tolerance, 1)
-            joined = self._followed_cluster(cand, labels, count, last, t)
+            joined = self._followed_cluster(cand, labels, count, last, t, front)
             if joined is None:
                 return None
         if not joined.any():
@@ -1083,8 +1095,20 @@ class Fusion:
         self._acquire_seen = (people[0].centroid.copy(), people[0].centroid.copy(), t)
         return None
 
+    def _in_front(self, tab: _CamTable, d: np.ndarray, pix: np.ndarray) -> np.ndarray:
+        """Per point (its full-resolution pixel ``pix`` of ``tab``'s camera, ``d`` the strided
+        depth): whether its reading lies in front of the farthest its pixel has had, by
+        ``background_margin`` + ``background_k`` z^2 (the per-pixel background of ``view_acquire``)."""
+        cfg = self.config
+        far = self._farthest.get(tab.camera.name) if self._farthest is not None else None
+        if far is None or far.shape != d.shape or not len(pix):
+            return np.ones(len(pix), bool)
+        r, c = pix[:, 1] // cfg.stride, pix[:, 0] // cfg.stride
+        z = d[r, c]
+        return z < far[r, c] - (cfg.background_margin + cfg.background_k * z * z)
+
     def _followed_cluster(self, cand: np.ndarray, labels: np.ndarray, count: int, last: tuple,
-                          t: float | None = None) -> np.ndarray | None:
+                          t: float | None = None, front: np.ndarray | None = None) -> np.ndarray | None:
         """The person's points among the rescue's clusters ``labels`` (of ``cand``, ``count``
         clusters, largest first) once no point of them is left in the common view: with
         ``follow_nearest``, of the clusters of at least ``min_cluster_points``, at most
@@ -1109,6 +1133,8 @@ class Fusion:
             wide = float(np.hypot(*extent[:2])) > cfg.person_max_width
             if wide or float(extent[2]) > cfg.person_max_height or float(c.hi[2]) < cfg.person_min_height:
                 continue
+            if front is not None and np.mean(front[labels == c.label]) < cfg.follow_front:
+                continue  # follow_front: it stands where its pixels always saw it (furniture)
             d = float(np.hypot(*(c.centroid[:2] - last[3][:2])))
             if d < best_d and d <= reach:
                 best, best_d = c, d

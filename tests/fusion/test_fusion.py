@@ -563,15 +563,17 @@ def test_a_person_near_a_camera_keeps_what_only_the_other_camera_sees():
     assert np.all(np.isin(full.camera_ids, [0, 1]))
 
 
-def test_the_rescue_follows_a_person_out_of_the_common_view():
+@pytest.mark.parametrize("front", [0.0, 0.5])
+def test_the_rescue_follows_a_person_out_of_the_common_view(front):
     """Someone walking sideways out of cam0's view while cam1 still sees them whole: the working
     volume (both views) holds nothing of them at the end; following the last cloud's box
-    (``view_follow_s``) keeps cam1's points of the person, and only them."""
+    (``view_follow_s``) keeps cam1's points of the person, and only them (with ``follow_front``
+    too: the person walked in front of what those pixels saw before)."""
     cams = rig(2)
     path = [(1.2 + 0.04 * i, 0.6 + 0.06 * i) for i in range(11)]  # to (1.6, 1.2): 50 deg off cam0's axis
     last = {}
     for follow in (0.0, 0.5):
-        fusion = Fusion(cams, FusionConfig(view_follow_s=follow))
+        fusion = Fusion(cams, FusionConfig(view_follow_s=follow, follow_front=front))
         for i, xy in enumerate(path):
             rendered = {c.name: render(c, people=(xy,), table=False) for c in cams}
             depths = {k: v[0] for k, v in rendered.items()}
@@ -965,8 +967,10 @@ def test_view_acquire_takes_a_person_who_walks_outside_the_common_view_and_nothi
     walk = [(1.6 - 0.05 * i, 1.3) for i in range(14)]  # 39-50 deg off cam0's axis, in cam1's view
     stand = [walk[0]] * 14
     got = {}
-    for name, path, on in (("off", walk, False), ("walk", walk, True), ("stand", stand, True)):
-        fusion = Fusion(cams, FusionConfig(view_acquire=on, view_acquire_move_m=0.3))
+    runs = (("off", walk, False, 0.0), ("walk", walk, True, 0.0), ("stand", stand, True, 0.0),
+            ("front only", walk, False, 0.5))  # follow_front keeps the background, takes nobody
+    for name, path, on, front in runs:
+        fusion = Fusion(cams, FusionConfig(view_acquire=on, view_acquire_move_m=0.3, follow_front=front))
         clouds = []
         for i, xy in enumerate(path):
             rendered = {c.name: render(c, people=(xy,), table=False) for c in cams}
@@ -975,6 +979,7 @@ def test_view_acquire_takes_a_person_who_walks_outside_the_common_view_and_nothi
                            {k: v[1] for k, v in rendered.items()}, depths))  # fmt: skip
         got[name] = (clouds, fusion)
     assert all(len(c) < 30 for c, _, _ in got["off"][0])
+    assert all(len(c) < 30 for c, _, _ in got["front only"][0]) and got["front only"][1].acquired == 0
     assert all(len(c) < 30 for c, _, _ in got["stand"][0]) and got["stand"][1].acquired == 0
     clouds, fusion = got["walk"]
     first = next(i for i, (c, _, _) in enumerate(clouds) if c.extra.get("acquired"))
@@ -987,3 +992,34 @@ def test_view_acquire_takes_a_person_who_walks_outside_the_common_view_and_nothi
     assert all(c.extra.get("followed") for c, _, _ in clouds[first + 1 :])  # the rescue follows from there
     with pytest.raises(ValueError, match="view_acquire_move_m"):
         FusionConfig(view_acquire_move_m=-1.0)
+
+
+def test_follow_front_takes_no_furniture_the_person_walked_past():
+    """The follow out of the common view takes the person-sized cluster nearest the last cloud;
+    a box of a person's size that stood there from the first group is never in front of what
+    its pixels saw, so with ``follow_front`` it is passed over for the person walking on."""
+    cams = rig(2)
+    fusion = Fusion(cams, FusionConfig(follow_front=0.5))
+    depths0 = {c.name: render(c, people=((1.6, 1.2),), table=False)[0] for c in cams}
+    fusion.fuse(depths0, t=0.0, seq=0)
+    for cam, d in depths0.items():  # the first group is all background, the person included
+        assert fusion._farthest[cam].shape == d[:: fusion.config.stride, :: fusion.config.stride].shape
+    tab = fusion._tables["cam1"]
+    d = depths0["cam1"][:: fusion.config.stride, :: fusion.config.stride]
+    pix = tab.pixels[d > 0][:50]
+    assert not fusion._in_front(tab, d, pix).any()
+    nearer = d - 0.5  # the same pixels half a metre nearer: in front at 2-4 m
+    assert fusion._in_front(tab, nearer, pix).all()
+    # in _followed_cluster: a furniture-like cluster whose points are not in front is skipped
+    rng = np.random.default_rng(0)
+    shelf = rng.uniform((1.0, 1.0, 0.1), (1.4, 1.3, 1.7), (400, 3)).astype(np.float32)
+    person = rng.uniform((1.8, 1.0, 0.1), (2.1, 1.3, 1.7), (400, 3)).astype(np.float32)
+    cand = np.vstack([shelf, person])
+    labels = np.r_[np.zeros(400, np.int32), np.ones(400, np.int32)]
+    last = (np.array([1.0, 1.0, 0.0]), np.array([2.0, 1.3, 1.7]), 0.0, np.array([1.3, 1.15, 0.9]))
+    front = np.r_[np.zeros(400, bool), np.ones(400, bool)]
+    took = fusion._followed_cluster(cand, labels, 2, last, 0.1)
+    assert took[:400].all() and not took[400:].any()  # nearest: the shelf
+    took = fusion._followed_cluster(cand, labels, 2, last, 0.1, front)
+    assert took[400:].all() and not took[:400].any()
+    assert fusion._followed_cluster(cand, labels, 2, last, 0.1, np.zeros(800, bool)) is None
