@@ -185,6 +185,8 @@ fusion:                    # depth -> one segmented person cloud in the world fr
   #                        # without waiting for a mover, and the next person-shaped cluster or none is sent
   #                        # (0 = off, the default; 0.015 was tried: docs/fusion.md)
   # still_scenery_s: 0.5   # ...judged only this long after still_window_s (a gesture repeated in place settles)
+  # still_dormant: 0.0     # the same judgement, undone when it moves: not sent (nothing made static) until
+  #                        # its moving share exceeds still_max, then sent as a new person (0 = off)
 
 tracker:                   # annealed partitioned particle filter (paper IV)
   # particles: 2000        # particles per partition (the paper used 2000)

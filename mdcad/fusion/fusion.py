@@ -69,6 +69,8 @@ class _Watched:
     groups: int = 0
     moved: int = 0
     share: float = 0.0  # the sum of its moving shares over the groups counted
+    dormant: bool = False  # judged scenery by still_dormant: not sent until it moves
+    woke: bool = False  # it was dormant and moved: never dormant again
 
 
 def intrinsics_from_zpd(zpd_mm: float, zpps_mm: float, width: int, height: int) -> dict[str, float]:
@@ -219,6 +221,12 @@ class FusionConfig:
     # gesture repeated in place settles its voxels over the seconds, and the mean falls
     still_scenery: float = 0.0
     still_scenery_s: float = 0.5
+    # dormant: the reversible kind of still_scenery. A still cluster sent first whose mean
+    # moving share stayed below this while judged (the same still_scenery_s) is not sent (an
+    # empty cloud: no person), nothing is marked static and it stays watched; the first group
+    # in which it moves (a share above still_max) it is sent again, a new person for the
+    # tracker (0: off, the default)
+    still_dormant: float = 0.0
     # acquisition outside the common view: with no person sent and none followed, a person-shaped
     # cluster of the readings outside the common view that lie in front of the farthest reading
     # their pixel has had (by background_margin + background_k z^2: a per-pixel background the
@@ -264,7 +272,7 @@ class FusionConfig:
                     "floor_fit_band", "floor_fit_max_tilt_deg", "floor_fit_max_shift",
                     "static_person_max", "still_window_s", "still_max", "moving_min", "still_gap_s",
                     "still_after_s", "still_settle_s", "cluster_above", "hold_s", "search_max_speed",
-                    "still_scenery", "still_scenery_s", "view_acquire_move_m"):  # fmt: skip
+                    "still_scenery", "still_scenery_s", "still_dormant", "view_acquire_move_m"):  # fmt: skip
             v = getattr(self, key)
             positive = key not in (
                 "min_depth",
@@ -286,6 +294,7 @@ class FusionConfig:
                 "still_settle_s",
                 "still_scenery",
                 "still_scenery_s",
+                "still_dormant",
                 "follow_front",
                 "cluster_above",
                 "hold_s",
@@ -296,7 +305,7 @@ class FusionConfig:
         for key in ("person_cut_view", "still_release", "search_motion", "follow_nearest"):
             if not isinstance(getattr(self, key), bool):
                 bad(key, f"must be true or false, got {getattr(self, key)!r}")
-        for key in ("still_max", "moving_min", "still_scenery"):
+        for key in ("still_max", "moving_min", "still_scenery", "still_dormant"):
             if getattr(self, key) > 1.0:
                 bad(key, f"must be a share in [0, 1], got {getattr(self, key)!r}")
         if self.static_person_max > 1.0:
@@ -394,6 +403,10 @@ class Fusion:
         self._still_start: float | None = None
         self.released = 0  # clusters let go as still (still_release)
         self.scenery = 0  # of those, let go as scenery without a mover (still_scenery)
+        self.dormant = 0  # still clusters judged dormant (still_dormant)...
+        self.woken = 0  # ...and those of them that moved and were sent again
+        self.dormant_groups = 0  # groups in which the cluster sent first was dormant: nobody sent
+        self._sleeping: int | None = None  # this group's dormant cluster label (kept out of the static map)
         self._depths: dict[str, np.ndarray] = {}  # this group's strided depth per camera read here
         # view_acquire: per camera the farthest valid reading each strided pixel has had
         self._farthest: dict[str, np.ndarray] | None = \
@@ -683,10 +696,12 @@ class Fusion:
                 self.held += 1
                 extra["held"] = True
             fresh = bool(people) and before is not None and not went_on  # tracker.new_person
+            self._sleeping = None
             if self.still is not None:
-                released = self.released
+                released, woken = self.released, self.woken
                 people = self._release_still(points, labels, clusters, people, t)
-                fresh = (fresh or self.released != released) and bool(people)  # none sent: nobody new
+                # none sent: nobody new
+                fresh = (fresh or self.released != released or self.woken != woken) and bool(people)
             if fresh:
                 extra["new_person"] = True
             extra["people"] = [{"centroid": c.centroid.tolist(), "size": c.size, "lo": c.lo.tolist(),
@@ -707,7 +722,11 @@ class Fusion:
             else:
                 keep = np.zeros(len(points), bool)
             if self.static is not None:
+                if self._sleeping is not None:  # a dormant cluster may be a person standing still
+                    keep = keep | (labels == self._sleeping)
                 self.static.update(points[~keep], t)
+                if self._sleeping is not None:
+                    keep = np.zeros(len(points), bool)
             points, cam_ids, pixels = points[keep], cam_ids[keep], pixels[keep]
         last = self._last_box if self._follows(t) else None
         if cfg.segment and outside and (len(points) or last is not None):
@@ -816,16 +835,28 @@ class Fusion:
         w.groups += 1
         w.moved += moving[first.label] > cfg.still_max
         w.share += moving[first.label]
+        if w.dormant and moving[first.label] > cfg.still_max:  # still_dormant: it moves, sent again
+            w.dormant, w.woke = False, True
+            self.woken += 1
+            log.info("a dormant cluster at (%.2f, %.2f) moves (share %.3f): sent again", first.centroid[0],
+                     first.centroid[1], moving[first.label])  # fmt: skip
         # still: it moved in at most STILL_MOVED_SHARE of the groups (someone passing close by
         # joins its cluster or hides part of it for a moment)
         if t - begin < cfg.still_window_s or w.moved > STILL_MOVED_SHARE * w.groups:
-            return people
+            return self._sleep(first, people) if w.dormant else people
         movers = [c for c in persons if c is not first and moving[c.label] >= cfg.moving_min]
         if not movers:
-            if cfg.still_scenery > 0 and w.share < cfg.still_scenery * w.groups and \
-                    t - begin <= cfg.still_window_s + cfg.still_scenery_s:  # fmt: skip
+            judged = t - begin <= cfg.still_window_s + cfg.still_scenery_s
+            if cfg.still_scenery > 0 and w.share < cfg.still_scenery * w.groups and judged:
                 return self._let_go_scenery(points, labels, first, people, w, t, begin)
-            return people
+            if cfg.still_dormant > 0 and not w.dormant and not w.woke and judged and \
+                    w.share < cfg.still_dormant * w.groups:  # fmt: skip
+                w.dormant = True
+                self.dormant += 1
+                log.info("a still cluster at (%.2f, %.2f) is dormant (mean moving share %.3f over %.1f s): "
+                         "not sent until it moves", first.centroid[0], first.centroid[1], w.share / w.groups,
+                         t - begin)  # fmt: skip
+            return self._sleep(first, people) if w.dormant else people
         other = max(movers, key=lambda c: c.size)
         self._let_go(points, labels, first, t)
         log.info("let go of a still cluster at (%.2f, %.2f) (moved in %d of %d groups over %.1f s) for one "
@@ -834,6 +865,16 @@ class Fusion:
         self.previous = other.centroid.copy()
         self._watched = _Watched(t, other.centroid.copy())
         return [other] + [c for c in people if c is not first and c is not other]
+
+    def _sleep(self, first, people):
+        """``fusion.still_dormant``: the dormant cluster sent first is not sent, and no other
+        either (the others are still too, or a mover would have had it let go): an empty cloud.
+        It stays ``self.previous`` and watched, its points stay out of the static map (a person
+        standing still must not become scenery) and nothing is followed out of the view."""
+        self.dormant_groups += 1
+        self._sleeping = first.label
+        self._last_box = None
+        return []
 
     def _fit_floor(self) -> None:
         """Refit the floor plane to the points near the current one (``fusion.floor_fit``): a

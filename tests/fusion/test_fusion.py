@@ -744,6 +744,45 @@ def test_a_cluster_that_never_moves_is_let_go_as_scenery_without_a_mover():
     assert off.scenery == 0 and np.all(np.abs(ys + 0.8) < 0.15)
 
 
+def test_a_dormant_cluster_is_not_sent_and_is_sent_again_once_it_moves():
+    """fusion.still_dormant (off by default; 0.015 here): the figure sent first stands still
+    for 2 s, then walks off along x at 0.5 m/s. Judged still with a mean moving share below
+    0.015 it is dormant: the clouds are empty (no person) but nothing becomes static scene;
+    once it walks it is sent again, the first cloud flagged new_person. Off, it is sent
+    throughout; with still_scenery instead the place it stood is static scene for
+    static_hold_s."""
+    cams = rig(2)
+
+    def run(cfg):
+        fusion = Fusion(cams, cfg)
+        fusion.previous = np.array([0.0, -0.8, 1.0])
+        xs, fresh = [], []
+        for i in range(40):
+            t = i / 10
+            x = 0.0 if t < 2.0 else 0.5 * (t - 2.0)
+            cloud = fusion.fuse({c.name: render(c, people=[(x, -0.8)], table=False)[0] for c in cams}, t=t, seq=i)
+            xs.append(float(cloud.points[:, 0].mean()) if len(cloud.points) else float("nan"))
+            fresh.append(bool(cloud.extra.get("new_person")))
+        return fusion, np.array(xs), fresh
+
+    fusion, xs, fresh = run(FusionConfig(still_dormant=0.015))
+    due = round(10 * (0.5 + 0.2 + 0.3))  # still_after_s + still_settle_s + still_window_s at 10 Hz
+    assert fusion.dormant == 1 and fusion.woken == 1 and fusion.released == 0, (fusion.dormant, fusion.woken)
+    assert np.all(np.abs(xs[: due - 1]) < 0.15), xs  # before it is judged: the figure, as without it
+    asleep = np.isnan(xs)
+    assert asleep[due + 1 : 20].all() and fusion.dormant_groups >= 20 - due - 1, xs  # standing: nothing sent
+    back = int(np.argmax(~asleep[due + 1 :])) + due + 1  # the first cloud sent again
+    assert 20 <= back <= 24 and not asleep[back:].any(), xs  # it walks: sent again, and kept
+    assert fresh[back] and not any(fresh[:back]), fresh
+    assert np.all(np.abs(xs[back:] - 0.5 * (np.arange(back, 40) / 10 - 2.0)) < 0.15), xs
+    assert not fusion.static.lookup(np.array([[0.17, -0.8, 1.2], [-0.17, -0.8, 1.2]]), 4.0).any()  # no scene
+    off, xs_off, _ = run(FusionConfig())
+    assert off.dormant == 0 and not np.isnan(xs_off).any()
+    scenery, xs_sc, _ = run(FusionConfig(still_scenery=0.015))
+    assert scenery.scenery == 1 and np.isnan(xs_sc[due + 1 : 20]).all(), xs_sc
+    assert scenery.static.lookup(np.array([[0.17, -0.8, 1.2], [-0.17, -0.8, 1.2]]), 4.0).all()  # scene
+
+
 def test_a_cluster_let_go_marks_the_voxels_round_it_with_still_grow():
     """StaticMap.mark(grow=k): the voxels of the points and those up to k cells round them are
     static (a later frame's noise puts the same shelf's points into the neighbouring voxels);
@@ -765,7 +804,8 @@ def test_a_cluster_let_go_marks_the_voxels_round_it_with_still_grow():
 @pytest.mark.parametrize("key,value", [("still_release", "yes"), ("still_window_s", -1.0), ("still_max", 1.5),
                                        ("moving_min", -0.1), ("still_after_s", 0.0), ("still_settle_s", -0.1),
                                        ("still_grow", -1), ("still_grow", 1.5), ("still_scenery", -0.01),
-                                       ("still_scenery", 1.5)])
+                                       ("still_scenery", 1.5), ("still_dormant", -0.01),
+                                       ("still_dormant", 1.5)])
 def test_still_release_config_is_checked(key, value):
     with pytest.raises(ValueError, match=f"fusion.{key}"):
         FusionConfig(**{key: value})
