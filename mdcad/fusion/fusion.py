@@ -868,7 +868,8 @@ class Fusion:
 
     def _sleep(self, first, people):
         """``fusion.still_dormant``: the dormant cluster sent first is not sent, and no other
-        either (the others are still too, or a mover would have had it let go): an empty cloud.
+        either (one that moves as a walker does, ``moving_min``, would have had it let go; the
+        others wait for that): an empty cloud.
         It stays ``self.previous`` and watched, its points stay out of the static map (a person
         standing still must not become scenery) and nothing is followed out of the view."""
         self.dormant_groups += 1
