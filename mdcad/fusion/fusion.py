@@ -647,13 +647,7 @@ class Fusion:
         extra: dict = {"skipped": skipped, "cropped": int(len(points)), "people": [], "person": None,
                        "learning_background": learning}  # fmt: skip
         if cfg.segment and len(points):
-            # clustered above the floor's noise band, the feet attached after (cluster_above)
-            heights = points @ self.floor_n.astype(np.float32) + np.float32(self.floor_d)
-            labels, count = clusters_above(points, heights, cfg.cluster_tolerance, cfg.cluster_above)
-            clusters = describe_clusters(points, labels, count, min_points=cfg.min_cluster_points,
-                                         min_height=cfg.person_min_height, max_height=cfg.person_max_height,
-                                         max_width=cfg.person_max_width,
-                                         max_bottom=cfg.person_max_bottom)  # fmt: skip
+            labels, clusters = self._clusters(points)
             full = [c.label for c in clusters if c.person]
             if strided:
                 self._mark_cut_people(points, labels, cam_ids, pixels, clusters, strided)
@@ -775,6 +769,18 @@ class Fusion:
             extra["static_points"] = int(np.count_nonzero(clutter))
         return PointCloud(points.astype(np.float32, copy=False), cam_ids.astype(np.uint8), float(t), int(seq),
                           tuple(names), miss, float(host_ts), extra, static=clutter)  # fmt: skip
+
+    def _clusters(self, points):
+        """The clusters of ``points`` above the floor's noise band, the feet attached after
+        (``cluster_above``), each described and judged person-shaped: (labels, clusters)."""
+        cfg = self.config
+        heights = points @ self.floor_n.astype(np.float32) + np.float32(self.floor_d)
+        labels, count = clusters_above(points, heights, cfg.cluster_tolerance, cfg.cluster_above)
+        clusters = describe_clusters(points, labels, count, min_points=cfg.min_cluster_points,
+                                     min_height=cfg.person_min_height, max_height=cfg.person_max_height,
+                                     max_width=cfg.person_max_width,
+                                     max_bottom=cfg.person_max_bottom)  # fmt: skip
+        return labels, clusters
 
     def _view(self, camera: str, d: np.ndarray) -> DepthView:
         """The strided depth ``d`` of ``camera`` with its projection (the rays of the points)."""
@@ -1112,12 +1118,7 @@ class Fusion:
         pts = np.concatenate(got_p) if got_p else np.zeros((0, 3), np.float32)
         if len(pts) < cfg.min_cluster_points:
             return None
-        heights = pts @ self.floor_n.astype(np.float32) + np.float32(self.floor_d)
-        labels, count = clusters_above(pts, heights, cfg.cluster_tolerance, cfg.cluster_above)
-        clusters = describe_clusters(pts, labels, count, min_points=cfg.min_cluster_points,
-                                     min_height=cfg.person_min_height, max_height=cfg.person_max_height,
-                                     max_width=cfg.person_max_width,
-                                     max_bottom=cfg.person_max_bottom)  # fmt: skip
+        labels, clusters = self._clusters(pts)
         people = [c for c in clusters if c.person]  # largest first
         if held:
             people = [c for c in people if reach_held is not None
