@@ -272,7 +272,8 @@ class FusionConfig:
                     "floor_fit_band", "floor_fit_max_tilt_deg", "floor_fit_max_shift",
                     "static_person_max", "still_window_s", "still_max", "moving_min", "still_gap_s",
                     "still_after_s", "still_settle_s", "cluster_above", "hold_s", "search_max_speed",
-                    "still_scenery", "still_scenery_s", "still_dormant", "view_acquire_move_m"):  # fmt: skip
+                    "still_scenery", "still_scenery_s", "still_dormant", "view_acquire_move_m",
+                    "follow_front"):  # fmt: skip
             v = getattr(self, key)
             positive = key not in (
                 "min_depth",
@@ -302,10 +303,10 @@ class FusionConfig:
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0 \
                     or (positive and v == 0):  # fmt: skip
                 bad(key, f"must be a {'positive' if positive else 'non-negative'} number, got {v!r}")
-        for key in ("person_cut_view", "still_release", "search_motion", "follow_nearest"):
+        for key in ("person_cut_view", "still_release", "search_motion", "follow_nearest", "view_acquire"):
             if not isinstance(getattr(self, key), bool):
                 bad(key, f"must be true or false, got {getattr(self, key)!r}")
-        for key in ("still_max", "moving_min", "still_scenery", "still_dormant"):
+        for key in ("still_max", "moving_min", "still_scenery", "still_dormant", "follow_front"):
             if getattr(self, key) > 1.0:
                 bad(key, f"must be a share in [0, 1], got {getattr(self, key)!r}")
         if self.static_person_max > 1.0:
@@ -716,11 +717,10 @@ class Fusion:
             else:
                 keep = np.zeros(len(points), bool)
             if self.static is not None:
-                if self._sleeping is not None:  # a dormant cluster may be a person standing still
-                    keep = keep | (labels == self._sleeping)
-                self.static.update(points[~keep], t)
-                if self._sleeping is not None:
-                    keep = np.zeros(len(points), bool)
+                learn = ~keep  # the static map learns what is not sent...
+                if self._sleeping is not None:  # ...nor dormant (it may be a person standing still)
+                    learn &= labels != self._sleeping
+                self.static.update(points[learn], t)
             points, cam_ids, pixels = points[keep], cam_ids[keep], pixels[keep]
         last = self._last_box if self._follows(t) else None
         if cfg.segment and outside and (len(points) or last is not None):

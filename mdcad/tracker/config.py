@@ -527,7 +527,7 @@ class TrackerConfig:
     def __post_init__(self):
         from mdcad.model.kinematics import PARTITIONS
 
-        for key in ("candidates", "new_person"):
+        for key in ("candidates", "new_person", "thin_by_area"):
             if not isinstance(getattr(self, key), bool):
                 raise ValueError(f"tracker.{key} must be true or false, got {getattr(self, key)!r}")
         if self.compare not in ("points", "fraction"):

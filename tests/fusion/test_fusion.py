@@ -1032,6 +1032,11 @@ def test_view_acquire_takes_a_person_who_walks_outside_the_common_view_and_nothi
     assert all(c.extra.get("followed") for c, _, _ in clouds[first + 1 :])  # the rescue follows from there
     with pytest.raises(ValueError, match="view_acquire_move_m"):
         FusionConfig(view_acquire_move_m=-1.0)
+    with pytest.raises(ValueError, match="fusion.view_acquire"):
+        FusionConfig(view_acquire="yes")
+    for bad in (-0.1, 1.5, "half"):
+        with pytest.raises(ValueError, match="fusion.follow_front"):
+            FusionConfig(follow_front=bad)
 
 
 def test_follow_front_takes_no_furniture_the_person_walked_past():

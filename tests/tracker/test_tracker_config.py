@@ -26,6 +26,7 @@ def test_proposal_sections_load_from_yaml_with_their_defaults(tmp_path):
      ">= backoff_min"),
     ("tracker: {filter: {max_dt_scale: 0.5}}\n", "tracker.filter.max_dt_scale", "must be >= 1"),
     ("tracker: {filter: {torso_prior: [0.1, 0.1]}}\n", "tracker.filter.torso_prior", "6 positive numbers"),
+    ("tracker: {thin_by_area: 1}\n", "tracker.thin_by_area", "true or false"),
 ])  # fmt: skip
 def test_a_bad_proposal_key_names_file_and_key(tmp_path, text, key, problem):
     f = tmp_path / "mdcad.yaml"
