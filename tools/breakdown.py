@@ -92,7 +92,10 @@ def breakdown(out: Path, config: str = "c2_given") -> dict:
         sim = yaml.safe_load((world / "simulation.yaml").read_text()) or {}
         clothing = sim.get("clothing")
         group = "bare" if clothing in BARE else "dressed" if clothing in DRESSED else "other"
-        eyes = {c["name"]: np.asarray(c["T_world_camera_true"], float)[:3, 3] for c in sim.get("cameras_true", [])}
+        try:
+            eyes = {c["name"]: np.asarray(c["T_world_camera_true"], float)[:3, 3] for c in sim["cameras_true"]}
+        except (KeyError, TypeError, ValueError, IndexError) as exc:
+            raise ValueError(f"{world / 'simulation.yaml'}: no true camera poses (cameras_true): {exc!r}") from None
         cams = ["k0"] if config.startswith("c1") else [c for c in ("k0", "k1") if c in eyes]
         _, seen = marker_views(world, cams)
         cls = view_classes(seen)

@@ -91,7 +91,11 @@ def test_pooled_figures_of_a_known_run(run_dir):
     assert "| all | gross | 25.0 | 2.000 |" in md and "turned round 33.3 %" in md
 
 
-def test_bad_input_is_one_line(tmp_path, capsys):
-    assert breakdown.main([str(tmp_path)]) == 2
+def test_bad_input_is_one_line(tmp_path, capsys, run_dir):
+    assert breakdown.main([str(tmp_path / "nothing")]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("breakdown: no runs of c2_given") and "\n" not in err
+    (run_dir / "worlds" / "walk_w1_6s" / "simulation.yaml").write_text("clothing: none\n")
+    assert breakdown.main([str(run_dir)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "no true camera poses (cameras_true)" in err and "\n" not in err
