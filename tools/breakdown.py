@@ -5,8 +5,10 @@
 
 ``DIR`` is the ``--out`` folder of ``mdeval run`` (``worlds/`` and ``runs/``). For every run of
 the configuration (``c2_given`` by default: two cameras, subject.yaml given), each ground-truth
-sample is matched with the pose nearest in time (within 20 ms, as ``mdcad eval`` does), classed by
-what the rig saw (``mdeval/views.py``) and split three ways:
+sample is matched with the pose nearest in time (within 20 ms, as ``mdcad eval`` does; the
+markers are taken at the sample's time, where ``mdcad eval`` interpolates them to the pose's, so
+the means differ from its by a few millimetres), classed by what the rig saw
+(``mdeval/views.py``) and split three ways:
 
 * **gross or near**: a pose whose four markers' centre lies more than 0.5 m (horizontally) from
   the true markers' centre tracks something else (a shelf, a passer-by); the table gives each
