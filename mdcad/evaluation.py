@@ -31,6 +31,9 @@ from mdcad.model.kinematics import MARKERS
 
 log = logging.getLogger("mdcad.evaluation")
 
+#: A sample with no pose nearer in capture time than this (s) counts as lost.
+MAX_DT = 0.020
+
 __all__ = ["load_poses", "evaluate", "truth_at_times", "TRUTH_AT", "Evaluation", "format_table",
            "plot_errors", "THRESHOLDS"]
 
@@ -132,7 +135,7 @@ def truth_at_times(gt: GroundTruth, times: np.ndarray) -> np.ndarray:
     return out
 
 
-def evaluate(gt: GroundTruth, poses: list[dict], max_dt: float = 0.020, truth_at: str = "pose") -> Evaluation:
+def evaluate(gt: GroundTruth, poses: list[dict], max_dt: float = MAX_DT, truth_at: str = "pose") -> Evaluation:
     """Match poses to ground-truth samples by capture time and compute marker errors.
 
     ``truth_at``: ``"pose"`` compares each matched pose with the markers interpolated at

@@ -5,7 +5,7 @@
 
 ``DIR`` is the ``--out`` folder of ``mdeval run`` (``worlds/`` and ``runs/``). For every run of
 the configuration (``c2_given`` by default: two cameras, subject.yaml given), each ground-truth
-sample is matched with the pose nearest in time (within 20 ms, as ``mdcad eval`` does; the
+sample is matched with the pose nearest in time (within ``mdcad eval``'s 20 ms; the
 markers are taken at the sample's time, where ``mdcad eval`` interpolates them to the pose's, so
 the means differ from its by a few millimetres), classed by what the rig saw
 (``mdeval/views.py``) and split three ways:
@@ -42,6 +42,9 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from mdcad.errors import MdcadError  # noqa: E402
+from mdcad.evaluation import MAX_DT, load_poses  # noqa: E402
+from mdcad.outputs import write_text  # noqa: E402
 from mdeval.views import CLASSES, marker_views, view_classes  # noqa: E402
 from mdeval.writer import read_groundtruth  # noqa: E402
 
@@ -64,17 +67,9 @@ def _world_of(run: Path, worlds: Path) -> Path | None:
 
 
 def _poses(path: Path) -> tuple[np.ndarray, list[dict]]:
-    poses = []
-    for line in path.read_text().splitlines():
-        line = line.strip()
-        if not line:
-            continue
-        try:
-            p = json.loads(line)
-        except json.JSONDecodeError:
-            continue  # a line cut by a crash
-        if p.get("class", "POSE") == "POSE" and "t" in p:
-            poses.append(p)
+    """The POSE objects of a run (``mdcad eval``'s reader: a last line cut by a crash is left out)
+    and their times."""
+    poses = load_poses(path)
     return np.array([p["t"] for p in poses], dtype=np.float64), poses
 
 
@@ -106,9 +101,9 @@ def breakdown(out: Path, config: str = "c2_given") -> dict:
         used += 1
         for i, t in enumerate(t_gt):
             j = int(np.argmin(np.abs(pt - t))) if len(pt) else -1
-            p = poses[j] if j >= 0 and abs(pt[j] - t) <= 0.02 else None
+            p = poses[j] if j >= 0 and abs(pt[j] - t) <= MAX_DT else None
             ok = p is not None and not p.get("lost") and "markers" in p
-            e = m = None
+            e = None
             if ok:
                 m = np.array([p["markers"][k] for k in MARKERS], dtype=np.float64)
                 e = float(np.linalg.norm(m - mk[i], axis=1).mean())
@@ -186,12 +181,12 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     try:
         b = breakdown(args.out, args.config)
-    except (ValueError, OSError, yaml.YAMLError) as exc:
+        if args.json:  # written whole or not at all
+            write_text(args.json, json.dumps(b, indent=1))
+    except (ValueError, OSError, yaml.YAMLError, MdcadError) as exc:
         print(f"breakdown: {exc}", file=sys.stderr)
         return 2
     sys.stdout.write(markdown(b))
-    if args.json:
-        args.json.write_text(json.dumps(b, indent=1))
     return 0
 
 

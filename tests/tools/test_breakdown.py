@@ -95,6 +95,18 @@ def test_bad_input_is_one_line(tmp_path, capsys, run_dir):
     assert breakdown.main([str(tmp_path / "nothing")]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("breakdown: no runs of c2_given") and "\n" not in err
+    poses = run_dir / "runs" / "walk_w1_t1_6s__c2_given" / "poses.jsonl"
+    good = poses.read_text()
+    poses.write_text("not json\n" + good)  # a broken line that is not the last: no figures
+    out = run_dir / "b.json"
+    out.write_text("kept")
+    assert breakdown.main([str(run_dir), "--json", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "line 1: not JSON" in err and "\n" not in err and out.read_text() == "kept"
+    poses.write_text(good)
+    assert breakdown.main([str(run_dir), "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["posed_samples"] == 4
+    capsys.readouterr()
     (run_dir / "worlds" / "walk_w1_6s" / "simulation.yaml").write_text("clothing: none\n")
     assert breakdown.main([str(run_dir)]) == 2
     err = capsys.readouterr().err.strip()
