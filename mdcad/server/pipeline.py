@@ -59,6 +59,7 @@ from mdcad.errors import MdcadError
 from mdcad.fusion.cloud import PointCloud
 from mdcad.sensors.base import Frame, Source
 from mdcad.tracker.budget import BudgetController, Work
+from mdcad.tracker.tracker import LOW_SCORE
 from mdcad.tracker.pose import PoseEstimate
 
 __all__ = ["DropOldestQueue", "LatencyWindow", "CaptureWorker", "Pipeline", "STAGES"]
@@ -596,9 +597,11 @@ class Pipeline:
             pose = self.tracker.estimate(cloud) if finish is not None else self.tracker.step(cloud)
         finally:
             self._busy_lost = False
-        if pose.lost and not self._was_lost and self.on_lost is not None:
+        # a pose tracked but too unsure to publish (tracker.publish_score) is no lost track
+        track_lost = pose.lost and (getattr(pose, "extra", None) or {}).get("reason") != LOW_SCORE
+        if track_lost and not self._was_lost and self.on_lost is not None:
             self.on_lost()  # e.g. the fusion forgets where the person was, to pick them up afresh
-        self._was_lost = bool(pose.lost)
+        self._was_lost = bool(track_lost)
         now = time.monotonic()
         self.duration["track"].add(now - t0)
         self.latency["track"].add(now - cloud.host_ts)

@@ -456,6 +456,11 @@ class TrackerConfig:
         hypothesis from the data beside the motion model's: after a gap or a slow
         initialisation the track catches up with the body instead of staying behind; 0 = never).
     lost_score: the frame is lost when fewer than this fraction of points is explained.
+    publish_score: a pose whose explained fraction is below this (but at least ``lost_score``)
+        is reported lost (``reason: low score``) while the track goes on: the tracker's
+        confidence check on what it publishes, the same for the first pose as for any other.
+        Only the report changes: re-initialisation still waits for ``lost_score``.
+        ``lost_score`` or lower: off.
     lost_frames: that many consecutive low-score frames trigger re-initialisation.
     verify_frames: after an initialisation whose best fit facing the other way is nearly as
         good, both headings are tracked this many frames and the better kept (0 = never).
@@ -506,6 +511,7 @@ class TrackerConfig:
     velocity: float = 0.5
     cloud_anchor: float = 0.1
     lost_score: float = 0.45
+    publish_score: float = 0.5
     redetect_points: int = 30
     verify_frames: int = 30
     lost_frames: int = 3
@@ -547,6 +553,8 @@ class TrackerConfig:
             raise ValueError(f"tracker.velocity must be in [0, 1], got {self.velocity}")
         if not 0.0 <= self.cloud_anchor <= 1.0:
             raise ValueError(f"tracker.cloud_anchor must be in [0, 1], got {self.cloud_anchor}")
+        if not 0.0 <= self.publish_score <= 1.0:
+            raise ValueError(f"tracker.publish_score must be in [0, 1], got {self.publish_score}")
         if self.alpha <= 0 or self.sigma <= 0:
             raise ValueError("tracker.alpha and tracker.sigma must be positive")
         merged = {k: list(v) for k, v in DEFAULT_SIGMAS.items()}

@@ -61,6 +61,8 @@ def _median_xy(pts: np.ndarray) -> np.ndarray:
 
 #: Fewer points than this in a frame while the body is still unknown: not tracked (lost).
 MIN_POINTS_UNKNOWN_BODY = 200
+#: The ``reason`` of a pose tracked but reported lost by ``tracker.publish_score``.
+LOW_SCORE = "low score"
 
 
 class Tracker:
@@ -513,5 +515,8 @@ class Tracker:
             C = self.filter.costs(W=self.h.W) if score > 0.0 else None
             unseen = list(JOINT_PARTS) if C is None else unseen_joints(C, self.config.alpha, u.min_points,
                                                                        pts, joints)  # fmt: skip
-        return PoseEstimate(seq=cloud.seq, t=cloud.t, lost=bool(lost or self.h is None), dof=dof,
-                            joints=joints, score=score, points=len(pts), unseen=unseen)  # fmt: skip
+        # tracker.publish_score: tracked, but too little of the cloud explained to be published
+        unsure = not lost and self.h is not None and score < self.config.publish_score
+        return PoseEstimate(seq=cloud.seq, t=cloud.t, lost=bool(lost or self.h is None or unsure), dof=dof,
+                            joints=joints, score=score, points=len(pts), unseen=unseen,
+                            extra={"reason": LOW_SCORE} if unsure else {})  # fmt: skip

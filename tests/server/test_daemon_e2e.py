@@ -19,6 +19,7 @@ from mdcad.geometry import Camera
 from mdcad.server import protocol as P
 from mdcad.server.client import PoseClient, free_udp_port
 from mdcad.server.daemon import Daemon
+from mdcad.tracker.tracker import LOW_SCORE
 
 
 # ------------------------------------------------------------------------------ test doubles
@@ -517,6 +518,34 @@ def test_on_lost_is_called_when_the_track_becomes_lost():
     finally:
         d.stop()
     assert calls == [3, 8]
+
+
+class UnsureTracker(DoubleTracker):
+    """TEST DOUBLE: poses 3-5 tracked but too unsure to publish (tracker.publish_score), 8
+    onwards lost."""
+
+    def step(self, cloud):
+        p = super().step(cloud)
+        if 3 <= self.steps <= 5:
+            p.lost, p.extra = True, {**p.extra, "reason": LOW_SCORE}
+        p.lost = p.lost or self.steps >= 8
+        return p
+
+
+def test_an_unsure_pose_is_not_a_lost_track():
+    """Only a lost track makes the fusion forget the person (on_lost), not a pose reported lost
+    by tracker.publish_score while the track goes on."""
+    parts = fake_parts()
+    parts.tracker = UnsureTracker()
+    calls = []
+    parts.on_lost = lambda: calls.append(parts.tracker.steps)
+    d = started(parts=parts)
+    try:
+        while parts.tracker.steps < 12:
+            time.sleep(0.02)
+    finally:
+        d.stop()
+    assert calls == [8]
 
 
 class LateSource(SyntheticSource):

@@ -1,0 +1,34 @@
+"""tracker.publish_score: a pose explained less than it is reported lost (reason "low score"),
+the same check for the first pose as for any other, and the track goes on as without it."""
+
+import numpy as np
+import pytest
+from tracking_helpers import CAMS, DIMS, cfg, cloud, pose_a
+
+from mdcad.tracker.tracker import LOW_SCORE, Tracker
+
+
+def test_an_unsure_pose_is_reported_lost_and_the_track_is_the_same():
+    x = pose_a()
+    gated = Tracker(cfg(publish_score=0.99), CAMS, subject=DIMS)
+    free = Tracker(cfg(publish_score=0.0), CAMS, subject=DIMS)
+    for i in range(3):
+        pg, pf = gated.step(cloud(x, i, i / 30)), free.step(cloud(x, i, i / 30))
+        assert not pf.lost and cfg().lost_score <= pf.score < 0.99 and "reason" not in pf.extra
+        assert pg.lost and pg.extra == {"reason": LOW_SCORE}, i  # the first pose too
+        assert pg.score == pf.score
+        np.testing.assert_array_equal(pg.dof, pf.dof)  # only the report differs
+    assert gated.initialisations == free.initialisations == 1  # no re-initialisation for it
+    assert pg.to_message()["reason"] == LOW_SCORE and pg.to_message()["lost"] is True
+
+
+def test_a_pose_explained_enough_is_published():
+    x = pose_a()
+    tr = Tracker(cfg(), CAMS, subject=DIMS)
+    pose = tr.step(cloud(x))
+    assert pose.score >= cfg().publish_score == 0.5 and not pose.lost and pose.extra == {}
+
+
+def test_config_check():
+    with pytest.raises(ValueError, match="tracker.publish_score must be in"):
+        cfg(publish_score=1.5)
