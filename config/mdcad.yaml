@@ -215,6 +215,8 @@ tracker:                   # annealed partitioned particle filter (paper IV)
   #                        # where the cloud puts the pelvis (its median + the last offset; 0 = never)
   # lost_score: 0.45       # a frame is lost when fewer than this fraction of points is explained...
   # lost_frames: 3         # ...and that many lost frames in a row re-initialise the track
+  # publish_score: 0.5     # a pose explained less than this is reported lost (reason: low score) while
+  #                        # the track goes on (lost_score or lower: off)
   # candidates: true       # at each (re-)initialisation fit every person-shaped cluster the fusion sent
   #                        # (fusion.candidates) and keep the best explained; while tracking follow the nearest
   # compare: points        # points: keep the cluster whose body explains the most points; fraction: compare

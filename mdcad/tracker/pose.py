@@ -48,8 +48,10 @@ class PoseEstimate:
         idx = {n: i for i, n in enumerate(JOINTS)}
         return {m: _r(self.joints[idx[MARKER_JOINTS[m]]]) for m in MARKERS}
 
-    def to_message(self) -> dict:
-        """The ``POSE`` object of protocol v1 (and of ``mdcad track`` JSON lines)."""
+    def to_message(self, lost_positions: bool = False) -> dict:
+        """The ``POSE`` object of protocol v1 (and of ``mdcad track`` JSON lines): a lost pose
+        carries no positions (``lost_positions``: it does, where the track was, for the live
+        view)."""
         msg = {
             "class": "POSE",
             "seq": int(self.seq),
@@ -57,7 +59,8 @@ class PoseEstimate:
             "frame": "world",
             "lost": bool(self.lost),
         }
-        if np.all(np.isfinite(self.joints)) and np.all(np.isfinite(self.dof)):
+        shown = lost_positions or not self.lost
+        if shown and np.all(np.isfinite(self.joints)) and np.all(np.isfinite(self.dof)):
             # absent, never null: a frame without any pose carries no markers/joints/dof
             msg["markers"] = self.markers()
             msg["joints"] = {n: _r(self.joints[i]) for i, n in enumerate(JOINTS)}

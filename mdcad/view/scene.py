@@ -145,7 +145,7 @@ class Scene:
         if cloud is not None:
             out["points"] = int(len(cloud.points))
         if pose is not None:
-            msg = pose.to_message()
+            msg = pose.to_message(lost_positions=True)  # where a lost track was, shown as lost
             out["pose"] = {k: msg[k] for k in ("seq", "t", "lost", "score", "markers", "joints") if k in msg}
             if "markers" in msg and dims is not None and shape is not None:
                 out["model"] = self._cached(("model", seq), lambda: model_capsules(pose.dof, dims, shape))

@@ -19,7 +19,11 @@ def test_an_unsure_pose_is_reported_lost_and_the_track_is_the_same():
         assert pg.score == pf.score
         np.testing.assert_array_equal(pg.dof, pf.dof)  # only the report differs
     assert gated.initialisations == free.initialisations == 1  # no re-initialisation for it
-    assert pg.to_message()["reason"] == LOW_SCORE and pg.to_message()["lost"] is True
+    msg = pg.to_message()  # a POSE (and an mdcad track line): a lost pose carries no positions
+    assert msg["reason"] == LOW_SCORE and msg["lost"] is True
+    assert not {"markers", "joints", "dof", "bones", "unseen"} & set(msg)
+    assert "markers" in pg.to_message(lost_positions=True)  # the live view shows where the track is
+    assert "markers" in pf.to_message()
 
 
 def test_a_pose_explained_enough_is_published():
