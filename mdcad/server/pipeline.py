@@ -480,6 +480,7 @@ class Pipeline:
         self.started_at: float | None = None
         self.stale = 0  # groups skipped because their t was not after the last tracked one
         self.unconfirmed = 0  # tracked poses sent as lost while the track was being confirmed
+        self.low_score = 0  # tracked poses sent as lost as too unsure (tracker.publish_score)
         self.busy_lost = 0  # lost poses sent for groups that arrived during a long lost step
         self._last_t: float | None = None  # t of the last cloud handed to the tracker
         self._sent_t: float | None = None  # t of the last pose published
@@ -598,7 +599,9 @@ class Pipeline:
         finally:
             self._busy_lost = False
         # a pose tracked but too unsure to publish (tracker.publish_score) is no lost track
-        track_lost = pose.lost and (getattr(pose, "extra", None) or {}).get("reason") != LOW_SCORE
+        unsure = pose.lost and (getattr(pose, "extra", None) or {}).get("reason") == LOW_SCORE
+        self.low_score += bool(unsure)
+        track_lost = pose.lost and not unsure
         if track_lost and not self._was_lost and self.on_lost is not None:
             self.on_lost()  # e.g. the fusion forgets where the person was, to pick them up afresh
         self._was_lost = bool(track_lost)
@@ -759,6 +762,7 @@ class Pipeline:
             out.update({k: int(done[k]) for k in ("particles", "layers", "points") if k in done})
         out["reduced"] = b.reduced
         out["unconfirmed"] = self.unconfirmed
+        out["low_score"] = self.low_score
         out["busy_lost"] = self.busy_lost
         return out
 

@@ -546,6 +546,7 @@ def test_an_unsure_pose_is_not_a_lost_track():
     finally:
         d.stop()
     assert calls == [8]
+    assert d.pipeline.low_score == 3  # STATUS work.low_score
 
 
 class LateSource(SyntheticSource):

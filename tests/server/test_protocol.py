@@ -192,7 +192,7 @@ def test_a_lost_pose_never_carries_positions():
     msg = validate(P.encode_pose(_pose(1.0, lost=True).to_message()))
     assert msg["lost"] is True and not {"markers", "joints", "dof"} & set(msg) and msg["score"] == 0.8123
     with pytest.raises(jsonschema.ValidationError):  # the schema refuses one that does
-        VALIDATOR.validate(_pose(1.0, lost=True).to_message())
+        VALIDATOR.validate(_pose(1.0, lost=True).to_message(lost_positions=True))
     sent = P.decode(P.encode_pose(_pose(1.0, lost=True).to_message()))
     VALIDATOR.validate({**sent, "reason": "confirming"})
 
@@ -214,7 +214,7 @@ def test_status_of_many_sensor_nodes_fits_a_datagram():
         "drops": {"capture": 131, "fuse": 175, "track": 0, "publish": 0, "stale": 0},
         "stage_errors": {"fuse": 0, "track": 0, "publish": 0}, "published": 4242,
         "work": {"particles": 2000, "layers": 2, "points": 2500, "level": 0, "levels": 13, "budget_ms": 33.3,
-                 "reason": "ceiling", "reduced": 0, "unconfirmed": 3, "busy_lost": 42},
+                 "reason": "ceiling", "reduced": 0, "unconfirmed": 3, "busy_lost": 42, "low_score": 17},
         "seq": 214, "lost": False,
         "cameras": {f"k{i}": {"state": "online", "node": f"node-k{i}", "fps": 30.0, "frames": 600} for i in range(8)},
         "transport": {"nodes": nodes, "clock": "ntp", "limit_ms": 16.67, "garbage": 0},
