@@ -75,8 +75,9 @@ def run(args) -> int:
     ms = times.per_frame_ms()
     lik_ms = 1000.0 * tracker.timing["likelihood"] / max(n, 1)
     device = getattr(tracker.lik, "device_name", getattr(tracker.lik, "name", "?"))
+    unsure = f", {result.low_score} of them too unsure" if result.low_score else ""
     say(f"frames {n}  time {elapsed:.1f} s  {n / max(elapsed, 1e-9):.1f} fps  lost {lost} "
-        f"({100.0 * lost / max(n, 1):.1f}%)  initialisations {tracker.initialisations}  "
+        f"({100.0 * lost / max(n, 1):.1f}%{unsure})  initialisations {tracker.initialisations}  "
         f"limb re-detections {tracker.redetections}  heading switches {tracker.heading_switches}  "
         f"legs uncrossed {tracker.uncrossings}  garment held {tracker.filter.garment_frames}")  # fmt: skip
     say(f"per frame: read {ms['read']:.1f} ms, fusion {ms['fusion']:.1f} ms (its own thread), "

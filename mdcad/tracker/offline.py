@@ -20,7 +20,7 @@ from mdcad.fusion.fusion import Fusion, FusionConfig
 from mdcad.fusion.grouping import FrameGroup, GroupingConfig, offline_groups
 from mdcad.sensors.base import Frame
 from mdcad.tracker.pose import PoseEstimate
-from mdcad.tracker.tracker import Tracker
+from mdcad.tracker.tracker import LOW_SCORE, Tracker
 
 __all__ = [
     "iter_groups",
@@ -232,12 +232,14 @@ def offline_configs(cfg=None, particles: int | None = None, seed: int | None = N
 
 @dataclass
 class TrackRun:
-    """What :func:`track_to_file` did: ``written`` poses written (``lost`` of them lost) in
+    """What :func:`track_to_file` did: ``written`` poses written (``lost`` of them lost,
+    ``low_score`` of those tracked but too unsure: ``tracker.publish_score``) in
     ``elapsed_s`` seconds, ``write_s`` of them writing; ``interrupted``: stopped by Ctrl-C (the
     frames done are kept, or nothing is written when there were none); ``times``: per stage."""
 
     written: int = 0
     lost: int = 0
+    low_score: int = 0
     elapsed_s: float = 0.0
     write_s: float = 0.0
     interrupted: bool = False
@@ -265,6 +267,7 @@ def track_to_file(recording, tracker: Tracker, out, exports, fusion_config: Fusi
             run.written += 1  # poses written (an interrupt may come between a frame and its line)
             run.write_s += time.perf_counter() - tw
             run.lost += bool(pose.lost)
+            run.low_score += pose.extra.get("reason") == LOW_SCORE
             if exports.active:
                 exports.add(cloud, pose, tracker.dims, tracker.shape)
             if progress is not None and i % 5 == 0:

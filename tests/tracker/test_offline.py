@@ -148,6 +148,16 @@ def test_track_to_file_writes_one_pose_per_frame_and_keeps_the_old_file_on_an_er
     assert run.written == run.times.frames == len(lines) == 10 and not run.interrupted
     assert seen == [5, 10] and run.lost == sum(bool(json.loads(x).get("lost")) for x in lines)
     assert [json.loads(x)["seq"] for x in lines] == sorted(json.loads(x)["seq"] for x in lines)
+    assert run.low_score == sum(json.loads(x).get("reason") == "low score" for x in lines)
+
+    # every pose too unsure to publish (tracker.publish_score above any fit): all lost, counted
+    unsure = Tracker(TrackerConfig(particles=150, init_layers=3, device="numpy", publish_score=1.0),
+                     rec.cameras, subject=rec.subject)  # fmt: skip
+    run = track_to_file(open_offline(sim_recording), unsure, OutputFile(tmp_path / "u.jsonl"), _Exports(),
+                        max_frames=4)  # fmt: skip
+    msgs = [json.loads(x) for x in (tmp_path / "u.jsonl").read_text().splitlines()]
+    assert run.lost == run.low_score == len(msgs) == 4
+    assert all(m["lost"] and m["reason"] == "low score" and "markers" not in m for m in msgs)
 
     def fail(i, el, lost):
         raise RuntimeError("disk gone")
