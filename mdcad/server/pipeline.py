@@ -59,8 +59,7 @@ from mdcad.errors import MdcadError
 from mdcad.fusion.cloud import PointCloud
 from mdcad.sensors.base import Frame, Source
 from mdcad.tracker.budget import BudgetController, Work
-from mdcad.tracker.tracker import LOW_SCORE
-from mdcad.tracker.pose import PoseEstimate
+from mdcad.tracker.pose import LOW_SCORE, PoseEstimate
 
 __all__ = ["DropOldestQueue", "LatencyWindow", "CaptureWorker", "Pipeline", "STAGES"]
 

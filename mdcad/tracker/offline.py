@@ -19,8 +19,8 @@ from mdcad.fusion.cloud import PointCloud
 from mdcad.fusion.fusion import Fusion, FusionConfig
 from mdcad.fusion.grouping import FrameGroup, GroupingConfig, offline_groups
 from mdcad.sensors.base import Frame
-from mdcad.tracker.pose import PoseEstimate
-from mdcad.tracker.tracker import LOW_SCORE, Tracker
+from mdcad.tracker.pose import LOW_SCORE, PoseEstimate
+from mdcad.tracker.tracker import Tracker
 
 __all__ = [
     "iter_groups",

@@ -9,7 +9,7 @@ import numpy as np
 from mdcad.model.humanoid import bone_rotations, head_joint
 from mdcad.model.kinematics import JOINTS, MARKER_JOINTS, MARKERS
 
-__all__ = ["PoseEstimate", "wire_quaternions", "bones_message"]
+__all__ = ["LOW_SCORE", "PoseEstimate", "wire_quaternions", "bones_message"]
 
 
 def _r(v, nd=4):
@@ -28,6 +28,10 @@ def _q(q):
 def wire_quaternions(qs) -> list:
     """Quaternions as the protocol carries them (4 decimals each, see ``_q``)."""
     return [_q(q) for q in qs]
+
+
+#: The ``reason`` of a pose tracked but reported lost by ``tracker.publish_score``.
+LOW_SCORE = "low score"
 
 
 @dataclass

@@ -36,7 +36,7 @@ from mdcad.tracker.config import TrackerConfig
 from mdcad.tracker.filter import LIMBS, PartitionedFilter, make_likelihood
 from mdcad.tracker.freespace import FreeSpace
 from mdcad.tracker.init import Initialiser
-from mdcad.tracker.pose import PoseEstimate
+from mdcad.tracker.pose import LOW_SCORE, PoseEstimate
 from mdcad.tracker.proposals.backwards import WalkingBackwards
 from mdcad.tracker.proposals.base import accept, keeps
 from mdcad.tracker.proposals.crossed_legs import CrossedLegs
@@ -61,8 +61,6 @@ def _median_xy(pts: np.ndarray) -> np.ndarray:
 
 #: Fewer points than this in a frame while the body is still unknown: not tracked (lost).
 MIN_POINTS_UNKNOWN_BODY = 200
-#: The ``reason`` of a pose tracked but reported lost by ``tracker.publish_score``.
-LOW_SCORE = "low score"
 
 
 class Tracker:

@@ -19,7 +19,7 @@ from mdcad.geometry import Camera
 from mdcad.server import protocol as P
 from mdcad.server.client import PoseClient, free_udp_port
 from mdcad.server.daemon import Daemon
-from mdcad.tracker.tracker import LOW_SCORE
+from mdcad.tracker.pose import LOW_SCORE
 
 
 # ------------------------------------------------------------------------------ test doubles

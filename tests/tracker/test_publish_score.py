@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 from tracking_helpers import CAMS, DIMS, cfg, cloud, pose_a
 
-from mdcad.tracker.tracker import LOW_SCORE, Tracker
+from mdcad.tracker.pose import LOW_SCORE
+from mdcad.tracker.tracker import Tracker
 
 
 def test_an_unsure_pose_is_reported_lost_and_the_track_is_the_same():
