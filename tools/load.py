@@ -183,7 +183,7 @@ def measure(loops: int, seconds: float, budget_ms: float = 0.0, anytime: bool = 
         "seq_increasing": bool(all(b > a for a, b in zip(seqs[:-1], seqs[1:], strict=False))),
         "lost_with_positions": sum(1 for m in msgs if m["lost"] and "markers" in m),
         "work": {k: work.get(k) for k in ("particles", "layers", "points", "level", "levels", "frame_ms",
-                                          "reason", "reduced")},  # fmt: skip
+                                          "reason", "reduced", "low_score")},  # fmt: skip
         "fps_status": status.get("fps"),
         "camera_fps": {k: v.get("fps") for k, v in status.get("cameras", {}).items()},
         "load_end": os.getloadavg()[0],
