@@ -59,7 +59,7 @@ from mdcad.errors import MdcadError
 from mdcad.fusion.cloud import PointCloud
 from mdcad.sensors.base import Frame, Source
 from mdcad.tracker.budget import BudgetController, Work
-from mdcad.tracker.pose import LOW_SCORE, PoseEstimate
+from mdcad.tracker.pose import PoseEstimate
 
 __all__ = ["DropOldestQueue", "LatencyWindow", "CaptureWorker", "Pipeline", "STAGES"]
 
@@ -598,7 +598,7 @@ class Pipeline:
         finally:
             self._busy_lost = False
         # a pose tracked but too unsure to publish (tracker.publish_score) is no lost track
-        unsure = pose.lost and (getattr(pose, "extra", None) or {}).get("reason") == LOW_SCORE
+        unsure = isinstance(pose, PoseEstimate) and pose.unsure
         self.low_score += bool(unsure)
         track_lost = pose.lost and not unsure
         if track_lost and not self._was_lost and self.on_lost is not None:

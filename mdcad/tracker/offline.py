@@ -19,7 +19,7 @@ from mdcad.fusion.cloud import PointCloud
 from mdcad.fusion.fusion import Fusion, FusionConfig
 from mdcad.fusion.grouping import FrameGroup, GroupingConfig, offline_groups
 from mdcad.sensors.base import Frame
-from mdcad.tracker.pose import LOW_SCORE, PoseEstimate
+from mdcad.tracker.pose import PoseEstimate
 from mdcad.tracker.tracker import Tracker
 
 __all__ = [
@@ -267,7 +267,7 @@ def track_to_file(recording, tracker: Tracker, out, exports, fusion_config: Fusi
             run.written += 1  # poses written (an interrupt may come between a frame and its line)
             run.write_s += time.perf_counter() - tw
             run.lost += bool(pose.lost)
-            run.low_score += pose.extra.get("reason") == LOW_SCORE
+            run.low_score += pose.unsure
             if exports.active:
                 exports.add(cloud, pose, tracker.dims, tracker.shape)
             if progress is not None and i % 5 == 0:

@@ -48,6 +48,11 @@ class PoseEstimate:
     extra: dict = field(default_factory=dict)
     unseen: list[str] | None = None  # joints the cloud does not support (POSE "unseen"); None: not checked
 
+    @property
+    def unsure(self) -> bool:
+        """Tracked, but reported lost as too unsure to publish (``tracker.publish_score``)."""
+        return bool(self.lost) and self.extra.get("reason") == LOW_SCORE
+
     def markers(self) -> dict[str, list[float]]:
         idx = {n: i for i, n in enumerate(JOINTS)}
         return {m: _r(self.joints[idx[MARKER_JOINTS[m]]]) for m in MARKERS}

@@ -16,7 +16,8 @@ def test_an_unsure_pose_is_reported_lost_and_the_track_is_the_same():
     for i in range(3):
         pg, pf = gated.step(cloud(x, i, i / 30)), free.step(cloud(x, i, i / 30))
         assert not pf.lost and cfg().lost_score <= pf.score < 0.99 and "reason" not in pf.extra
-        assert pg.lost and pg.extra == {"reason": LOW_SCORE}, i  # the first pose too
+        assert pg.lost and pg.extra == {"reason": LOW_SCORE} and pg.unsure, i  # the first pose too
+        assert not pf.unsure
         assert pg.score == pf.score
         np.testing.assert_array_equal(pg.dof, pf.dof)  # only the report differs
     assert gated.initialisations == free.initialisations == 1  # no re-initialisation for it
