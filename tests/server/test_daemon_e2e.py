@@ -506,17 +506,23 @@ class LosingTracker(DoubleTracker):
         return p
 
 
-def test_on_lost_is_called_when_the_track_becomes_lost():
+def _on_lost_calls(tracker, steps: int = 12):
+    """The tracker steps at which the daemon called on_lost over ``steps`` steps, and the daemon."""
     parts = fake_parts()
-    parts.tracker = LosingTracker()
+    parts.tracker = tracker
     calls = []
     parts.on_lost = lambda: calls.append(parts.tracker.steps)
     d = started(parts=parts)
     try:
-        while parts.tracker.steps < 12:
+        while parts.tracker.steps < steps:
             time.sleep(0.02)
     finally:
         d.stop()
+    return calls, d
+
+
+def test_on_lost_is_called_when_the_track_becomes_lost():
+    calls, _ = _on_lost_calls(LosingTracker())
     assert calls == [3, 8]
 
 
@@ -535,16 +541,7 @@ class UnsureTracker(DoubleTracker):
 def test_an_unsure_pose_is_not_a_lost_track():
     """Only a lost track makes the fusion forget the person (on_lost), not a pose reported lost
     by tracker.publish_score while the track goes on."""
-    parts = fake_parts()
-    parts.tracker = UnsureTracker()
-    calls = []
-    parts.on_lost = lambda: calls.append(parts.tracker.steps)
-    d = started(parts=parts)
-    try:
-        while parts.tracker.steps < 12:
-            time.sleep(0.02)
-    finally:
-        d.stop()
+    calls, d = _on_lost_calls(UnsureTracker())
     assert calls == [8]
     assert d.pipeline.low_score == 3  # STATUS work.low_score
 
