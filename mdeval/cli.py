@@ -36,7 +36,8 @@ def _positive(kind):
 
 IDEAL_HELP = (
     "diagnostic worlds without these effects (floor, calibration, distortion, furniture, passer, "
-    "carried, clothing; comma-separated); never for the reported figures"
+    "carried, clothing, noise: the depth's axial noise and quantisation; comma-separated); never for "
+    "the reported figures"
 )
 
 

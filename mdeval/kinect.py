@@ -101,6 +101,9 @@ class SensorModel:
     edge_drop: float = 0.5
     speckle: float = 0.002
     max_shadow_px: int = 24
+    #: False: no axial noise and no disparity quantisation (a diagnostic world, ``--ideal
+    #: noise``); the noise is still drawn, so every other effect is the full world's.
+    noisy: bool = True
 
     def structure(self, z: np.ndarray, fx: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(valid, shadowed, at an edge) masks of an ideal depth image."""
@@ -150,6 +153,9 @@ class SensorModel:
         )
         sigma = np.float32(0.0012) + np.float32(0.0019) * (zz - np.float32(0.4)) ** 2
         noisy = zz + sigma * rng.standard_normal(z.shape, dtype=np.float32)
-        q = np.round((1.0 / noisy) / QUANT) * QUANT
+        if self.noisy:
+            q = np.round((1.0 / noisy) / QUANT) * QUANT
+        else:
+            q = 1.0 / zz
         out = np.where(valid & ~shadow & ~drop & (q > 0), 1000.0 / np.maximum(q, 1e-6), 0.0)
         return np.clip(np.round(out), 0, 65535).astype(np.uint16)

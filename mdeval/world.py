@@ -51,7 +51,7 @@ def find_clip(name: str, mocap_dir: Path) -> Path:
 
 #: Effects a diagnostic world can leave out (``--ideal``): each is drawn as usual and then
 #: dropped, so an ideal variant differs from the full world of its seed in that effect alone.
-IDEAL = ("floor", "calibration", "distortion", "furniture", "passer", "carried", "clothing")
+IDEAL = ("floor", "calibration", "distortion", "furniture", "passer", "carried", "clothing", "noise")
 
 
 def ideal_suffix(ideal) -> str:
@@ -399,7 +399,7 @@ def write_world(world: World, out: Path, progress=None) -> Path:
     w = writer.RecordingWriter(out)
     w.write_rig([(c.name, c.cal_lens, c.cal_T) for c in world.cameras])
     w.write_subject(world.body.dims)
-    sensor = SensorModel()
+    sensor = SensorModel(noisy="noise" not in world.spec.ideal)
     for ci, cam in enumerate(world.cameras):
         rays = cam.lens.rays().astype(np.float32)
         Tcw = np.linalg.inv(cam.T_world_camera)

@@ -143,6 +143,22 @@ def test_kinect_quantisation_and_lens_round_trip():
     assert np.abs(rays[0, 0, :2] - [(0 - 321.0) / 585.0, (0 - 238.0) / 586.0]).max() > 0.01  # it distorts
 
 
+def test_kinect_without_noise_reads_the_ideal_depth_and_draws_the_same_stream():
+    from mdeval.kinect import SensorModel
+
+    z = np.linspace(1.0, 6.0, 640, dtype=np.float32)[None].repeat(480, axis=0)
+    rng = [np.random.default_rng(7), np.random.default_rng(7)]
+    ideal = SensorModel(noisy=False).measure(z, rng[0], 585.0)
+    full = SensorModel().measure(z, rng[1], 585.0)
+    # the same invalid pixels (speckle, edges) and the same draws consumed: the other effects are the full world's
+    np.testing.assert_array_equal(ideal == 0, full == 0)
+    assert rng[0].random() == rng[1].random()
+    ok = ideal > 0
+    np.testing.assert_allclose(ideal[ok], np.round(1000.0 * z[ok]), atol=1.0)  # to the millimetre
+    err = np.abs(full[ok].astype(float) - 1000.0 * z[ok])
+    assert np.median(err[z[ok] > 5.0]) > 15.0  # at 5-6 m the full sensor's noise and steps are centimetres
+
+
 def test_raycast_primitives_against_closed_forms():
     from mdeval.raycast import hit
 
