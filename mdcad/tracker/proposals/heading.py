@@ -168,6 +168,8 @@ class HeadingRace(Proposal):
                 self.current = None
                 return main
         if race.frames >= filt.config.verify_frames:
+            log.debug("frame %d: heading race over after %d frames, the track kept (summed costs %.0f, "
+                      "the rival %.0f)", frame.index, race.frames, race.cost[0], race.cost[1])  # fmt: skip
             self.current = None
         return main
 
