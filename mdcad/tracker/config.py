@@ -9,7 +9,7 @@ from mdcad.tracker.bodyfit import BodyFitConfig
 __all__ = ["TrackerConfig", "DEFAULT_SIGMAS", "FilterConfig", "ProposalsConfig", "HeadingConfig",
            "FeetConfig", "BackwardsConfig", "CrossedLegsConfig", "RedetectConfig", "UnseenConfig",
            "ClutterConfig", "FacingConfig", "SupportConfig", "GarmentConfig",
-           "FreeSpaceConfig", "RecheckConfig"]
+           "FreeSpaceConfig"]
 
 #: Per-frame motion-model standard deviations (eq. 6) per partition, in metres for the
 #: pelvis translation and radians for angles, for 30 Hz frames. Ordered as the
@@ -412,31 +412,12 @@ class FacingConfig:
 
 
 @dataclass
-class RecheckConfig:
-    """The heading recheck (``tracker.proposals.recheck``): every ``every_s`` seconds of tracking
-    without a heading race, the track races a search facing the other way, which may lead after
-    ``race_frames`` frames and, on the fits alone, only where it fits better by more than
-    ``margin`` (a fraction of the track's summed cost)."""
-
-    enabled: bool = False
-    every_s: float = 1.0
-    race_frames: int = 10
-    margin: float = 0.03
-
-    def __post_init__(self):
-        _check("proposals.recheck", {
-            "every_s": (self.every_s > 0.0, "> 0"), "race_frames": (self.race_frames >= 0, ">= 0"),
-            "margin": (0.0 <= self.margin < 1.0, "in [0, 1)")})  # fmt: skip
-
-
-@dataclass
 class ProposalsConfig:
     """The special cases around the filter (``tracker.proposals``), each its own section."""
 
     heading: HeadingConfig = field(default_factory=HeadingConfig)
     feet: FeetConfig = field(default_factory=FeetConfig)
     backwards: BackwardsConfig = field(default_factory=BackwardsConfig)
-    recheck: RecheckConfig = field(default_factory=RecheckConfig)
     crossed_legs: CrossedLegsConfig = field(default_factory=CrossedLegsConfig)
     redetect: RedetectConfig = field(default_factory=RedetectConfig)
     unseen: UnseenConfig = field(default_factory=UnseenConfig)

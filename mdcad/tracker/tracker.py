@@ -43,7 +43,6 @@ from mdcad.tracker.proposals.crossed_legs import CrossedLegs
 from mdcad.tracker.proposals.facing import FacingCue
 from mdcad.tracker.proposals.feet import FeetCue
 from mdcad.tracker.proposals.heading import HeadingRace
-from mdcad.tracker.proposals.recheck import HeadingRecheck
 from mdcad.tracker.proposals.redetect import Redetect
 from mdcad.tracker.proposals.unseen import UnseenLimbs
 from mdcad.tracker.state import Hypothesis, TrackFrame
@@ -100,7 +99,6 @@ class Tracker:
         self.race = HeadingRace(p.heading, self.filter, self.feet, self.redetect, self.initialiser.facing,
                                 self.facing)  # fmt: skip
         self.backwards = WalkingBackwards(p.backwards, self.race, self.initialiser.facing)
-        self.recheck = HeadingRecheck(p.recheck, self.race, self.initialiser.facing)
         self._heights = self._height_estimator()
         self.body_report: dict = {"source": "subject.yaml" if subject else "pending"}
         self.h: Hypothesis | None = None
@@ -158,9 +156,8 @@ class Tracker:
     @property
     def initialisations(self) -> int:
         """Searches from a frame alone that set the track (first frames, losses, a walking-
-        backwards check's or a heading recheck's search, a search across both raced headings
-        that won)."""
-        return self._initialisations + self.backwards.searches + self.recheck.searches + self.race.searches_kept
+        backwards check's search, a search across both raced headings that won)."""
+        return self._initialisations + self.backwards.searches + self.race.searches_kept
 
     @property
     def redetections(self) -> int:
@@ -189,7 +186,6 @@ class Tracker:
         self.h = h
         self.race.offer(hyps, h)
         self.backwards.restart()
-        self.recheck.restart()
         self._initialisations += 1
         return float(np.mean(self.filter.best_costs(h) < self.config.alpha**2))
 
@@ -294,7 +290,7 @@ class Tracker:
         cfg = self.config
         if before is not None:
             inits = self.initialisations
-            for proposal in (self.redetect, self.crossed_legs, self.backwards, self.recheck):
+            for proposal in (self.redetect, self.crossed_legs, self.backwards):
                 if not proposal.enabled:
                     continue
                 c = proposal.propose(self.h, frame)

@@ -46,7 +46,6 @@ class Race:
     feet: list | None = None
     faces: tuple | None = None  # (main, rival) face the cameras, this frame (FacingCue)
     walk_margin: float | None = None  # the walking evidence's margin (None: walk_cost_margin)
-    switch_margin: float = 0.0  # on the fits alone, the rival leads only where better by this fraction
 
     def __post_init__(self):
         if self.cost is None:
@@ -85,13 +84,11 @@ class HeadingRace(Proposal):
         return self.current is not None
 
     def start(self, rival: Hypothesis, start: np.ndarray, min_frames: int = 0,
-              walk_margin: float | None = None, switch_margin: float = 0.0) -> None:  # fmt: skip
+              walk_margin: float | None = None) -> None:  # fmt: skip
         """Race ``rival`` against the track from now on (``start``: the track's pelvis;
-        ``walk_margin``: the walking evidence's margin in this race, None: ``walk_cost_margin``;
-        ``switch_margin``: on the summed fits alone, the hypothesis not reported leads only where
-        it fits better by more than this fraction)."""
+        ``walk_margin``: the walking evidence's margin in this race, None: ``walk_cost_margin``)."""
         self.current = Race(rival, np.array(start, dtype=np.float64, copy=True), min_frames,
-                            walk_margin=walk_margin, switch_margin=switch_margin)  # fmt: skip
+                            walk_margin=walk_margin)  # fmt: skip
 
     def offer(self, hyps: list[tuple[float, Hypothesis]], main: Hypothesis) -> None:
         """After an initialisation that keeps ``main`` (``hyps``: its hypotheses, best first):
@@ -215,4 +212,4 @@ class HeadingRace(Proposal):
             faced = self.facing.vote(race, by_evidence)
             if faced is not None:
                 return faced
-        return keeps(main_cost, rival_cost, -race.switch_margin, strict=True)
+        return keeps(main_cost, rival_cost, strict=True)
