@@ -116,8 +116,6 @@ class HeadingConfig:
     walk_evidence_m: pelvis travel (m) after which the heading that walks forwards is preferred...
     walk_cost_margin: ...unless it fits worse by more than this fraction;
     walk_along_cos: ...and only when the pelvis went within this cosine of the heading's axis.
-    switch_z: on the fits alone, the rival leads only where its per-frame gain over the raced
-        frames is this many standard errors above zero (0: any lower summed cost).
     """
 
     enabled: bool = True
@@ -125,15 +123,13 @@ class HeadingConfig:
     walk_evidence_m: float = 0.15
     walk_cost_margin: float = 0.03
     walk_along_cos: float = 0.5
-    switch_z: float = 0.0
 
     def __post_init__(self):
         _check("proposals.heading", {
             "rival_margin": (self.rival_margin >= 0.0, ">= 0"),
             "walk_evidence_m": (self.walk_evidence_m > 0.0, "> 0"),
             "walk_cost_margin": (self.walk_cost_margin >= 0.0, ">= 0"),
-            "walk_along_cos": (0.0 <= self.walk_along_cos <= 1.0, "in [0, 1]"),
-            "switch_z": (self.switch_z >= 0.0, ">= 0")})  # fmt: skip
+            "walk_along_cos": (0.0 <= self.walk_along_cos <= 1.0, "in [0, 1]")})  # fmt: skip
 
 
 @dataclass

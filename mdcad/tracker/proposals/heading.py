@@ -46,13 +46,10 @@ class Race:
     feet: list | None = None
     faces: tuple | None = None  # (main, rival) face the cameras, this frame (FacingCue)
     walk_margin: float | None = None  # the walking evidence's margin (None: walk_cost_margin)
-    diffs: list | None = None  # per raced frame, the main's cost less the rival's (the switch test)
 
     def __post_init__(self):
         if self.cost is None:
             self.cost = [0.0, 0.0]
-        if self.diffs is None:
-            self.diffs = []
 
 
 class HeadingRace(Proposal):
@@ -134,7 +131,6 @@ class HeadingRace(Proposal):
         rival_cost = filt.cost(rival)
         race.cost[0] += main_cost
         race.cost[1] += rival_cost
-        race.diffs.append(main_cost - rival_cost)
         race.frames += 1
         self.feet.observe(race, pts, (main.x, before), (rival.x, rival_before))
         if self.facing is not None:
@@ -162,7 +158,6 @@ class HeadingRace(Proposal):
                      frame.index, np.degrees(abs(np.angle(np.exp(1j * (rival.x[3] - main.x[3]))))))  # fmt: skip
             race.rival, main = main, rival
             race.cost.reverse()
-            race.diffs = [-v for v in race.diffs]
             if race.feet is not None:
                 race.feet[0:2] = race.feet[1::-1]
             self.switches += 1
@@ -217,13 +212,4 @@ class HeadingRace(Proposal):
             faced = self.facing.vote(race, by_evidence)
             if faced is not None:
                 return faced
-        z = c.switch_z
-        if z > 0.0 and race.diffs:
-            # on the fits alone: the rival leads only when its per-frame gain is significant
-            # (a one-sided paired test of the raced frames' cost differences at z standard
-            # errors), so that frames of equal fit do not turn the track back and forth
-            d = np.asarray(race.diffs, dtype=np.float64)
-            if len(d) < 2:
-                return False
-            return bool(d.mean() > 0.0 and d.mean() > z * d.std(ddof=1) / np.sqrt(len(d)))
         return keeps(main_cost, rival_cost, strict=True)
