@@ -613,7 +613,9 @@ class Pipeline:
             self.view.offer_pose(cloud, pose)
         end = now
         if finish is not None:
-            self._busy_lost = bool(pose.lost)
+            # a lost track's finish re-initialises; after a pose too unsure to publish the track
+            # goes on, and its finish is a tracked step's
+            self._busy_lost = bool(track_lost)
             try:
                 finish()
             finally:

@@ -17,7 +17,7 @@ from mdcad.sensors.base import Frame
 from mdcad.server.client import PoseClient
 from mdcad.tracker.budget import UP_FRAMES, BudgetController, Work, ladder
 from mdcad.tracker.config import TrackerConfig
-from mdcad.tracker.pose import PoseEstimate
+from mdcad.tracker.pose import LOW_SCORE, PoseEstimate
 
 CEILING = Work(2000, 2, 2500)
 
@@ -406,6 +406,29 @@ def test_a_long_step_on_a_lost_track_does_not_stop_the_stream():
     assert all(b > a for a, b in zip(ts[:-1], ts[1:], strict=True))
     gaps = np.diff([p["t"] for p in poses])
     assert gaps.max() < 0.5  # no second-long hole in the stream
+
+
+class UnsureWorkTracker(WorkTracker):
+    """TEST DOUBLE: the lost steps are poses tracked but too unsure to publish (the track goes
+    on), and the finish after each takes ``finish_s`` (a slow limb search, no re-initialisation)."""
+
+    def estimate(self, cloud):
+        pose = super().estimate(cloud)
+        if pose.lost:
+            pose.extra = {"reason": LOW_SCORE}
+        return pose
+
+
+def test_the_groups_after_an_unsure_pose_are_not_said_to_be_re_initialising():
+    """After a pose reported lost as too unsure (tracker.publish_score) the track goes on, and a
+    slow finish is no re-initialisation: the groups arriving meanwhile are passed over as after
+    any tracked step, none published with reason re-initialising."""
+    parts = fake_parts()
+    parts.tracker = UnsureWorkTracker(lost_at={5}, finish_s=1.0)
+    poses, st = _published(parts, count=30)
+    assert [p.get("reason") for p in poses].count(LOW_SCORE) == 1
+    assert not [p for p in poses if p.get("reason") == "re-initialising"]
+    assert st["work"]["busy_lost"] == 0 and st["work"]["low_score"] == 1
 
 
 def test_levels_that_thin_a_small_cloud_no_further_are_no_step_down():
