@@ -103,7 +103,7 @@ class SensorModel:
     max_shadow_px: int = 24
     #: False: no axial noise and no disparity quantisation (a diagnostic world, ``--ideal
     #: noise``); the noise is still drawn, so every other effect is the full world's.
-    noisy: bool = True
+    noise: bool = True
 
     def structure(self, z: np.ndarray, fx: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(valid, shadowed, at an edge) masks of an ideal depth image."""
@@ -153,7 +153,7 @@ class SensorModel:
         )
         sigma = np.float32(0.0012) + np.float32(0.0019) * (zz - np.float32(0.4)) ** 2
         noisy = zz + sigma * rng.standard_normal(z.shape, dtype=np.float32)
-        if self.noisy:
+        if self.noise:
             q = np.round((1.0 / noisy) / QUANT) * QUANT
         else:
             q = 1.0 / zz

@@ -399,7 +399,7 @@ def write_world(world: World, out: Path, progress=None) -> Path:
     w = writer.RecordingWriter(out)
     w.write_rig([(c.name, c.cal_lens, c.cal_T) for c in world.cameras])
     w.write_subject(world.body.dims)
-    sensor = SensorModel(noisy="noise" not in world.spec.ideal)
+    sensor = SensorModel(noise="noise" not in world.spec.ideal)
     for ci, cam in enumerate(world.cameras):
         rays = cam.lens.rays().astype(np.float32)
         Tcw = np.linalg.inv(cam.T_world_camera)

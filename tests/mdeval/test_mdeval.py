@@ -148,7 +148,7 @@ def test_kinect_without_noise_reads_the_ideal_depth_and_draws_the_same_stream():
 
     z = np.linspace(1.0, 6.0, 640, dtype=np.float32)[None].repeat(480, axis=0)
     rng = [np.random.default_rng(7), np.random.default_rng(7)]
-    ideal = SensorModel(noisy=False).measure(z, rng[0], 585.0)
+    ideal = SensorModel(noise=False).measure(z, rng[0], 585.0)
     full = SensorModel().measure(z, rng[1], 585.0)
     # the same invalid pixels (speckle, edges) and the same draws consumed: the other effects are the full world's
     np.testing.assert_array_equal(ideal == 0, full == 0)
