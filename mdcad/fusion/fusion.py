@@ -68,9 +68,6 @@ class _Watched:
     centroid: np.ndarray
     groups: int = 0
     moved: int = 0
-    share: float = 0.0  # the sum of its moving shares over the groups counted
-    dormant: bool = False  # judged scenery by still_dormant: not sent until it moves
-    woke: bool = False  # it was dormant and moved: never dormant again
 
 
 def intrinsics_from_zpd(zpd_mm: float, zpps_mm: float, width: int, height: int) -> dict[str, float]:
@@ -213,33 +210,6 @@ class FusionConfig:
     still_after_s: float = 0.5  # a voxel occupied this long (with gaps of at most still_gap_s) is settled
     still_settle_s: float = 0.2  # the groups are watched once the map has had still_after_s + this to settle
     still_grow: int = 1  # a cluster let go marks its voxels static and those this many voxels round them
-    # scenery: a still cluster sent first whose mean moving share stayed below this (furniture
-    # 0.002-0.009 on the development part, someone standing and gesturing 0.02-0.06; 0.015 was
-    # tried) is let go without waiting for a mover: its voxels become static and the next
-    # person-shaped cluster, or none, is sent (0: off, the default: someone standing still when
-    # first seen looks the same). Judged only in the still_scenery_s after still_window_s: a
-    # gesture repeated in place settles its voxels over the seconds, and the mean falls
-    still_scenery: float = 0.0
-    still_scenery_s: float = 0.5
-    # dormant: the reversible kind of still_scenery. A still cluster sent first whose mean
-    # moving share stayed below this while judged (the same still_scenery_s) is not sent (an
-    # empty cloud: no person), nothing is marked static and it stays watched; the first group
-    # in which it moves (a share above still_max) it is sent again, a new person for the
-    # tracker (0: off, the default)
-    still_dormant: float = 0.0
-    # acquisition outside the common view: with no person sent and none followed, a person-shaped
-    # cluster of the readings outside the common view that lie in front of the farthest reading
-    # their pixel has had (by background_margin + background_k z^2: a per-pixel background the
-    # fusion keeps while it is on, so furniture, walls and what a passer-by uncovers are not in
-    # front of it) is watched and taken for the person once it has walked view_acquire_move_m
-    # (False: off; the view test keeps the room out, and someone first seen by one camera only
-    # is not taken)
-    view_acquire: bool = False
-    view_acquire_move_m: float = 0.3  # ...and that has walked this far since it was first seen (noise does not)
-    # the follow out of the common view takes only a cluster with at least this share of its
-    # points in front of the farthest reading their pixel has had (the per-pixel background of
-    # view_acquire, kept while either is on): furniture the person walks past is not (0: off)
-    follow_front: float = 0.0
 
     @property
     def stride(self) -> int:
@@ -271,9 +241,7 @@ class FusionConfig:
                     "static_hold_s",
                     "floor_fit_band", "floor_fit_max_tilt_deg", "floor_fit_max_shift",
                     "static_person_max", "still_window_s", "still_max", "moving_min", "still_gap_s",
-                    "still_after_s", "still_settle_s", "cluster_above", "hold_s", "search_max_speed",
-                    "still_scenery", "still_scenery_s", "still_dormant", "view_acquire_move_m",
-                    "follow_front"):  # fmt: skip
+                    "still_after_s", "still_settle_s", "cluster_above", "hold_s", "search_max_speed"):  # fmt: skip
             v = getattr(self, key)
             positive = key not in (
                 "min_depth",
@@ -293,20 +261,16 @@ class FusionConfig:
                 "still_max",
                 "still_gap_s",
                 "still_settle_s",
-                "still_scenery",
-                "still_scenery_s",
-                "still_dormant",
-                "follow_front",
                 "cluster_above",
                 "hold_s",
             )
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0 \
                     or (positive and v == 0):  # fmt: skip
                 bad(key, f"must be a {'positive' if positive else 'non-negative'} number, got {v!r}")
-        for key in ("person_cut_view", "still_release", "search_motion", "follow_nearest", "view_acquire"):
+        for key in ("person_cut_view", "still_release", "search_motion", "follow_nearest"):
             if not isinstance(getattr(self, key), bool):
                 bad(key, f"must be true or false, got {getattr(self, key)!r}")
-        for key in ("still_max", "moving_min", "still_scenery", "still_dormant", "follow_front"):
+        for key in ("still_max", "moving_min"):
             if getattr(self, key) > 1.0:
                 bad(key, f"must be a share in [0, 1], got {getattr(self, key)!r}")
         if self.static_person_max > 1.0:
@@ -403,17 +367,7 @@ class Fusion:
         self._watched: _Watched | None = None
         self._still_start: float | None = None
         self.released = 0  # clusters let go as still (still_release)
-        self.scenery = 0  # of those, let go as scenery without a mover (still_scenery)
-        self.dormant = 0  # still clusters judged dormant (still_dormant)...
-        self.woken = 0  # ...and those of them that moved and were sent again
-        self.dormant_groups = 0  # groups in which the cluster sent first was dormant: nobody sent
-        self._sleeping: int | None = None  # this group's dormant cluster label (kept out of the static map)
         self._depths: dict[str, np.ndarray] = {}  # this group's strided depth per camera read here
-        # view_acquire: per camera the farthest valid reading each strided pixel has had
-        self._farthest: dict[str, np.ndarray] | None = \
-            {} if (cfg.view_acquire or cfg.follow_front > 0) and cfg.segment else None  # fmt: skip
-        self._acquire_seen: tuple | None = None  # the cluster watched: (first centroid, last centroid, last t)
-        self.acquired = 0  # people taken outside the common view (view_acquire)
 
     @property
     def needed_views(self) -> int:
@@ -623,8 +577,6 @@ class Fusion:
                 continue
             if out:
                 outside.append((len(names), *out[0]))
-            if self._farthest is not None:
-                self._remember_farthest(cam)
             pts, pix = res
             if cfg.method == "voxel":
                 pts = _voxel_centroids(pts, cfg.voxel_size)
@@ -691,12 +643,10 @@ class Fusion:
                 self.held += 1
                 extra["held"] = True
             fresh = bool(people) and before is not None and not went_on  # tracker.new_person
-            self._sleeping = None
             if self.still is not None:
-                released, woken = self.released, self.woken
+                released = self.released
                 people = self._release_still(points, labels, clusters, people, t)
-                # none sent: nobody new
-                fresh = (fresh or self.released != released or self.woken != woken) and bool(people)
+                fresh = (fresh or self.released != released) and bool(people)
             if fresh:
                 extra["new_person"] = True
             extra["people"] = [{"centroid": c.centroid.tolist(), "size": c.size, "lo": c.lo.tolist(),
@@ -717,10 +667,7 @@ class Fusion:
             else:
                 keep = np.zeros(len(points), bool)
             if self.static is not None:
-                learn = ~keep  # the static map learns what is not sent...
-                if self._sleeping is not None:  # ...nor dormant (it may be a person standing still)
-                    learn &= labels != self._sleeping
-                self.static.update(points[learn], t)
+                self.static.update(points[~keep], t)  # the static map learns what is not sent
             points, cam_ids, pixels = points[keep], cam_ids[keep], pixels[keep]
         last = self._last_box if self._follows(t) else None
         if cfg.segment and outside and (len(points) or last is not None):
@@ -735,16 +682,6 @@ class Fusion:
                 points = np.concatenate([points, more[0]])
                 cam_ids = np.concatenate([cam_ids, more[1]])
                 pixels = np.concatenate([pixels, more[2]])
-        elif cfg.segment and outside and cfg.view_acquire and self._farthest is not None and not len(points):
-            got = self._acquire(outside, t)
-            if got is not None:
-                points, cam_ids, pixels = got
-                extra["acquired"] = True
-                extra["new_person"] = True
-                self.acquired += 1
-                if cfg.hold_s > 0:
-                    self.previous = points.mean(axis=0).astype(np.float64)
-                    self._seen_t = t
         if cfg.segment and cfg.view_follow_s > 0 and len(points) >= cfg.min_cluster_points:
             cols = points.T
             self._last_box = (cols.min(axis=1).astype(np.float64), cols.max(axis=1).astype(np.float64), t,
@@ -840,29 +777,13 @@ class Fusion:
             return people
         w.groups += 1
         w.moved += moving[first.label] > cfg.still_max
-        w.share += moving[first.label]
-        if w.dormant and moving[first.label] > cfg.still_max:  # still_dormant: it moves, sent again
-            w.dormant, w.woke = False, True
-            self.woken += 1
-            log.info("a dormant cluster at (%.2f, %.2f) moves (share %.3f): sent again", first.centroid[0],
-                     first.centroid[1], moving[first.label])  # fmt: skip
         # still: it moved in at most STILL_MOVED_SHARE of the groups (someone passing close by
         # joins its cluster or hides part of it for a moment)
         if t - begin < cfg.still_window_s or w.moved > STILL_MOVED_SHARE * w.groups:
-            return self._sleep(first, people) if w.dormant else people
+            return people
         movers = [c for c in persons if c is not first and moving[c.label] >= cfg.moving_min]
         if not movers:
-            judged = t - begin <= cfg.still_window_s + cfg.still_scenery_s
-            if cfg.still_scenery > 0 and w.share < cfg.still_scenery * w.groups and judged:
-                return self._let_go_scenery(points, labels, first, people, w, t, begin)
-            if cfg.still_dormant > 0 and not w.dormant and not w.woke and judged and \
-                    w.share < cfg.still_dormant * w.groups:  # fmt: skip
-                w.dormant = True
-                self.dormant += 1
-                log.info("a still cluster at (%.2f, %.2f) is dormant (mean moving share %.3f over %.1f s): "
-                         "not sent until it moves", first.centroid[0], first.centroid[1], w.share / w.groups,
-                         t - begin)  # fmt: skip
-            return self._sleep(first, people) if w.dormant else people
+            return people
         other = max(movers, key=lambda c: c.size)
         self._let_go(points, labels, first, t)
         log.info("let go of a still cluster at (%.2f, %.2f) (moved in %d of %d groups over %.1f s) for one "
@@ -871,17 +792,6 @@ class Fusion:
         self.previous = other.centroid.copy()
         self._watched = _Watched(t, other.centroid.copy())
         return [other] + [c for c in people if c is not first and c is not other]
-
-    def _sleep(self, first, people):
-        """``fusion.still_dormant``: the dormant cluster sent first is not sent, and no other
-        either (one that moves as a walker does, ``moving_min``, would have had it let go; the
-        others wait for that): an empty cloud.
-        It stays ``self.previous`` and watched, its points stay out of the static map (a person
-        standing still must not become scenery) and nothing is followed out of the view."""
-        self.dormant_groups += 1
-        self._sleeping = first.label
-        self._last_box = None
-        return []
 
     def _fit_floor(self) -> None:
         """Refit the floor plane to the points near the current one (``fusion.floor_fit``): a
@@ -913,29 +823,11 @@ class Fusion:
             self.floor_fits += 1
 
     def _let_go(self, points, labels, first, t) -> None:
-        """A still cluster let go (``still_release``, ``still_scenery``): its voxels and those
+        """A still cluster let go (``still_release``): its voxels and those
         ``still_grow`` round them become static scene, so it is no longer person-shaped."""
         self.static.mark(points[labels == first.label], t, grow=self.config.still_grow)
         first.person = False
         self.released += 1
-
-    def _let_go_scenery(self, points, labels, first, people, w, t, begin):
-        """``fusion.still_scenery``: the still cluster sent first hardly moved at all (its mean
-        moving share below ``still_scenery``): scenery, let go without waiting for a mover. Its
-        voxels become static (as a release's) and the next person-shaped cluster, or none, is
-        sent."""
-        self._let_go(points, labels, first, t)
-        rest = [c for c in people if c is not first]
-        log.info("let go of a still cluster at (%.2f, %.2f) as scenery (mean moving share %.3f over %.1f s)",
-                 first.centroid[0], first.centroid[1], w.share / w.groups, t - begin)  # fmt: skip
-        self.scenery += 1
-        self._watched = None
-        self._last_box = None  # not followed out of the common view either
-        if rest:
-            self.previous = rest[0].centroid.copy()
-        else:
-            self.previous, self._velocity = None, np.zeros(2)
-        return rest
 
     def _mark_cut_people(self, points, labels, cam_ids, pixels, clusters, strided) -> None:
         """Mark as person-shaped the clusters that fail only ``person_max_bottom`` because the
@@ -1018,7 +910,6 @@ class Fusion:
         top = hi[2] + 1.0 if cfg.ceiling is None else cfg.ceiling
         corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (bottom, top)])
         got_p, got_i, got_x = [], [], []
-        front_of = [] if cfg.follow_front > 0 and self._farthest is not None and not len(person) else None
         stride = cfg.stride
         for index, tab, d, mask in outside:
             cam = tab.camera
@@ -1041,117 +932,29 @@ class Fusion:
             box = np.all((pts[:, :2] >= lo[:2]) & (pts[:, :2] <= hi[:2]), axis=1)
             if box.any():
                 pts, pix = pts[box], pix[box]
-                if front_of is not None:
-                    front_of.append(self._in_front(tab, d, pix))
                 if cfg.method == "voxel":
                     pts = _voxel_centroids(pts, cfg.voxel_size)
                     pix = np.zeros((len(pts), 2), np.int32)
-                    if front_of is not None:
-                        front_of[-1] = np.ones(len(pts), bool)  # no pixels: not judged
                 got_p.append(pts)
                 got_x.append(pix)
                 got_i.append(np.full(len(pts), index, np.uint8))
         if not got_p:
             return None
         cand = np.concatenate(got_p)
-        front = np.concatenate(front_of) if front_of is not None else None
         if len(person):
             labels, _ = euclidean_clusters(np.concatenate([person, cand]), cfg.cluster_tolerance, 1)
             joined = np.isin(labels[len(person):], np.unique(labels[: len(person)]))
         else:
             labels, count = euclidean_clusters(cand, cfg.cluster_tolerance, 1)
-            joined = self._followed_cluster(cand, labels, count, last, t, front)
+            joined = self._followed_cluster(cand, labels, count, last, t)
             if joined is None:
                 return None
         if not joined.any():
             return None
         return cand[joined], np.concatenate(got_i)[joined], np.concatenate(got_x)[joined]
 
-    def _remember_farthest(self, cam: str) -> None:
-        """``view_acquire``: keep the farthest valid reading of each strided pixel of ``cam``."""
-        cfg = self.config
-        d = self._depths[cam]
-        d = np.where((d > cfg.min_depth) & (d < cfg.max_depth), d, 0).astype(np.float32)
-        far = self._farthest.get(cam)
-        self._farthest[cam] = d if far is None or far.shape != d.shape else np.maximum(far, d)
-
-    def _acquire(self, outside: list, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-        """``view_acquire``: the person among the readings outside the common view, when the
-        common view sends nobody and nobody is followed out of it. Of the cameras' readings (in
-        the common view or not: ``outside`` names the cameras and their depth), only those in front of
-        the farthest their pixel has had (``_farthest``, by ``background_margin`` +
-        ``background_k`` z^2, the depth noise) are clustered (as the common view's:
-        :func:`clusters_above`, :func:`describe_clusters`); the largest person-shaped cluster
-        is watched from call to call (the nearest within ``search_radius`` plus
-        ``search_max_speed`` times the time since) and taken once it has walked
-        ``view_acquire_move_m`` from where it was first seen: a chair put down in front of the
-        wall stays put. While the person who left is held (``hold_s``), only a cluster within
-        ``search_radius`` plus ``search_max_speed`` times the time since they were seen.
-        ``(points, camera ids, pixels)`` or None."""
-        cfg = self.config
-        held = cfg.hold_s > 0 and self._had_t is not None and 0 <= t - self._had_t <= cfg.hold_s
-        reach_held = None  # while the person who left is held, only as far as they could have walked
-        if held and self.previous is not None and self._seen_t is not None:
-            reach_held = cfg.search_radius + cfg.search_max_speed * max(0.0, t - self._seen_t)
-        got_p, got_i, got_x = [], [], []
-        for index, tab, d, mask in outside:
-            far = self._farthest.get(tab.camera.name)
-            if far is None or far.shape != d.shape:
-                continue
-            # the camera's every valid reading, not only those outside the common view: a person
-            # astride its edge has part of the body inside it, which the common view's
-            # clustering did not find person-shaped
-            valid = (d > cfg.min_depth) & (d < cfg.max_depth)
-            if tab.background is not None and tab.background.ready:
-                valid &= tab.background.foreground(d)
-            front = valid & (d < far - (cfg.background_margin + cfg.background_k * d * d))
-            if not front.any():
-                continue
-            pts, pix = self._world(tab, d, front)
-            if cfg.method == "voxel":
-                pts = _voxel_centroids(pts, cfg.voxel_size)
-                pix = np.zeros((len(pts), 2), np.int32)
-            got_p.append(pts)
-            got_x.append(pix)
-            got_i.append(np.full(len(pts), index, np.uint8))
-        seen, self._acquire_seen = self._acquire_seen, None
-        pts = np.concatenate(got_p) if got_p else np.zeros((0, 3), np.float32)
-        if len(pts) < cfg.min_cluster_points:
-            return None
-        labels, clusters = self._clusters(pts)
-        people = [c for c in clusters if c.person]  # largest first
-        if held:
-            people = [c for c in people if reach_held is not None
-                      and float(np.hypot(*(c.centroid[:2] - self.previous[:2]))) <= reach_held]  # fmt: skip
-        if not people:
-            return None
-        if seen is not None:  # the one watched went on: the nearest within a walk's reach
-            reach = cfg.search_radius + cfg.search_max_speed * max(0.0, t - seen[2])
-            c = min(people, key=lambda k: float(np.hypot(*(k.centroid[:2] - seen[1][:2]))))
-            if float(np.hypot(*(c.centroid[:2] - seen[1][:2]))) <= reach:
-                if float(np.hypot(*(c.centroid[:2] - seen[0][:2]))) >= cfg.view_acquire_move_m:
-                    take = attach_parts(pts, labels, c, clusters, cfg.attach_margin,
-                                        others=[k.label for k in people])  # fmt: skip
-                    return pts[take], np.concatenate(got_i)[take], np.concatenate(got_x)[take]
-                self._acquire_seen = (seen[0], c.centroid.copy(), t)
-                return None
-        self._acquire_seen = (people[0].centroid.copy(), people[0].centroid.copy(), t)
-        return None
-
-    def _in_front(self, tab: _CamTable, d: np.ndarray, pix: np.ndarray) -> np.ndarray:
-        """Per point (its full-resolution pixel ``pix`` of ``tab``'s camera, ``d`` the strided
-        depth): whether its reading lies in front of the farthest its pixel has had, by
-        ``background_margin`` + ``background_k`` z^2 (the per-pixel background of ``view_acquire``)."""
-        cfg = self.config
-        far = self._farthest.get(tab.camera.name) if self._farthest is not None else None
-        if far is None or far.shape != d.shape or not len(pix):
-            return np.ones(len(pix), bool)
-        r, c = pix[:, 1] // cfg.stride, pix[:, 0] // cfg.stride
-        z = d[r, c]
-        return z < far[r, c] - (cfg.background_margin + cfg.background_k * z * z)
-
     def _followed_cluster(self, cand: np.ndarray, labels: np.ndarray, count: int, last: tuple,
-                          t: float | None = None, front: np.ndarray | None = None) -> np.ndarray | None:
+                          t: float | None = None) -> np.ndarray | None:
         """The person's points among the rescue's clusters ``labels`` (of ``cand``, ``count``
         clusters, largest first) once no point of them is left in the common view: with
         ``follow_nearest``, of the clusters of at least ``min_cluster_points``, at most
@@ -1176,8 +979,6 @@ class Fusion:
             wide = float(np.hypot(*extent[:2])) > cfg.person_max_width
             if wide or float(extent[2]) > cfg.person_max_height or float(c.hi[2]) < cfg.person_min_height:
                 continue
-            if front is not None and np.mean(front[labels == c.label]) < cfg.follow_front:
-                continue  # follow_front: it stands where its pixels always saw it (furniture)
             d = float(np.hypot(*(c.centroid[:2] - last[3][:2])))
             if d < best_d and d <= reach:
                 best, best_d = c, d

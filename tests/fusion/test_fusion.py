@@ -563,17 +563,15 @@ def test_a_person_near_a_camera_keeps_what_only_the_other_camera_sees():
     assert np.all(np.isin(full.camera_ids, [0, 1]))
 
 
-@pytest.mark.parametrize("front", [0.0, 0.5])
-def test_the_rescue_follows_a_person_out_of_the_common_view(front):
+def test_the_rescue_follows_a_person_out_of_the_common_view():
     """Someone walking sideways out of cam0's view while cam1 still sees them whole: the working
     volume (both views) holds nothing of them at the end; following the last cloud's box
-    (``view_follow_s``) keeps cam1's points of the person, and only them (with ``follow_front``
-    too: the person walked in front of what those pixels saw before)."""
+    (``view_follow_s``) keeps cam1's points of the person, and only them."""
     cams = rig(2)
     path = [(1.2 + 0.04 * i, 0.6 + 0.06 * i) for i in range(11)]  # to (1.6, 1.2): 50 deg off cam0's axis
     last = {}
     for follow in (0.0, 0.5):
-        fusion = Fusion(cams, FusionConfig(view_follow_s=follow, follow_front=front))
+        fusion = Fusion(cams, FusionConfig(view_follow_s=follow))
         for i, xy in enumerate(path):
             rendered = {c.name: render(c, people=(xy,), table=False) for c in cams}
             depths = {k: v[0] for k, v in rendered.items()}
@@ -666,17 +664,16 @@ def test_floor_fit_crops_a_floor_that_is_not_at_z0():
 
 
 # ----------------------------------------------------------------------------- still release
-def _still_and_mover(cams, cfg, seconds=3.0, mover=True, first="still", sway=0.0):
-    """Fuse ``seconds`` at 10 Hz of a figure standing still at (0, -0.8) (with ``sway``, swaying
-    that far to and fro along x once a second) and, with ``mover``, one walking along y = 0.9 at
-    0.5 m/s; ``first``: the figure the fusion starts on. Returns the fusion and, per group, the
+def _still_and_mover(cams, cfg, seconds=3.0, mover=True, first="still"):
+    """Fuse ``seconds`` at 10 Hz of a figure standing still at (0, -0.8) and, with ``mover``, one
+    walking along y = 0.9 at 0.5 m/s; ``first``: the figure the fusion starts on. Returns the fusion and, per group, the
     y of the cloud's mean (which figure was sent first; nan: an empty cloud)."""
     fusion = Fusion(cams, cfg)
     fusion.previous = np.array([0.0, -0.8, 1.0]) if first == "still" else np.array([-0.9, 0.9, 1.0])
     ys = []
     for i in range(int(seconds * 10)):
         t = i / 10
-        people = [(sway * np.sin(2 * np.pi * t), -0.8)] + ([(-0.9 + 0.5 * t, 0.9)] if mover else [])
+        people = [(0.0, -0.8)] + ([(-0.9 + 0.5 * t, 0.9)] if mover else [])
         depths = {c.name: render(c, people=people, table=False)[0] for c in cams}
         cloud = fusion.fuse(depths, t=t, seq=i)
         ys.append(float(cloud.points[:, 1].mean()) if len(cloud.points) else float("nan"))
@@ -706,81 +703,8 @@ def test_a_still_cluster_is_kept_with_nobody_moving_and_a_moving_one_is_never_le
     cams = rig(2)
     alone, ys = _still_and_mover(cams, FusionConfig(), mover=False)  # someone standing still: stays
     assert alone.released == 0 and np.all(np.abs(ys + 0.8) < 0.15)
-    # someone standing and swaying a few centimetres moves enough to stay with fusion.still_scenery
-    swaying, ys = _still_and_mover(cams, FusionConfig(still_scenery=0.015), mover=False, sway=0.03)
-    assert swaying.released == 0 and np.all(np.abs(ys + 0.8) < 0.15), ys
     walker, ys = _still_and_mover(cams, FusionConfig(), first="mover")  # the one sent first moves
     assert walker.released == 0 and np.all(np.abs(ys - 0.9) < 0.15)
-
-
-def test_a_cluster_that_never_moves_is_let_go_as_scenery_without_a_mover():
-    """fusion.still_scenery (off by default; 0.015 here): the cluster sent first has not moved
-    at all once the map settled (its mean moving share below 0.015 over still_window_s):
-    scenery, a shelf or a chair. It is let go without waiting for a mover: the clouds are empty
-    from then on (no person, not the shelf's pose; no new_person flag on them), its voxels are
-    static scene, and a person who comes in is sent. Off, the figure keeps the cloud."""
-    cams = rig(2)
-    on = FusionConfig(still_scenery=0.015)
-    fusion, ys = _still_and_mover(cams, on, mover=False)
-    assert fusion.released == 1 and fusion.scenery == 1
-    again = Fusion(cams, on)  # the same groups, for the flags
-    again.previous = np.array([0.0, -0.8, 1.0])
-    depths = {c.name: render(c, people=[(0.0, -0.8)], table=False)[0] for c in cams}
-    flags = [bool(again.fuse(depths, t=i / 10, seq=i).extra.get("new_person")) for i in range(15)]
-    assert again.scenery == 1 and not any(flags), flags
-    due = round(10 * (0.5 + 0.2 + 0.3))  # still_after_s + still_settle_s + still_window_s at 10 Hz
-    assert np.all(np.abs(ys[: due - 1] + 0.8) < 0.15), ys  # before: the still figure, as without it
-    assert np.all(np.isnan(ys[due + 1 :])), ys  # after: nothing sent
-    assert fusion.static.lookup(np.array([[0.17, -0.8, 1.2], [-0.17, -0.8, 1.2]]), 3.5).all()
-    # someone who walks in later is sent
-    t = 3.0
-    cloud = fusion.fuse({c.name: render(c, people=[(0.0, -0.8), (0.0, 0.9)], table=False)[0] for c in cams},
-                        t=t, seq=30)  # fmt: skip
-    assert len(cloud.points) and abs(cloud.points[:, 1].mean() - 0.9) < 0.15
-    # with a mover beside it, the release of still_release comes first, as without it
-    both, _ = _still_and_mover(cams, on)
-    assert both.released == 1 and both.scenery == 0
-    off, ys = _still_and_mover(cams, FusionConfig(), mover=False)
-    assert off.scenery == 0 and np.all(np.abs(ys + 0.8) < 0.15)
-
-
-def test_a_dormant_cluster_is_not_sent_and_is_sent_again_once_it_moves():
-    """fusion.still_dormant (off by default; 0.015 here): the figure sent first stands still
-    for 2 s, then walks off along x at 0.5 m/s. Judged still with a mean moving share below
-    0.015 it is dormant: the clouds are empty (no person) but nothing becomes static scene;
-    once it walks it is sent again, the first cloud flagged new_person. Off, it is sent
-    throughout; with still_scenery instead the place it stood is static scene for
-    static_hold_s."""
-    cams = rig(2)
-
-    def run(cfg):
-        fusion = Fusion(cams, cfg)
-        fusion.previous = np.array([0.0, -0.8, 1.0])
-        xs, fresh = [], []
-        for i in range(40):
-            t = i / 10
-            x = 0.0 if t < 2.0 else 0.5 * (t - 2.0)
-            cloud = fusion.fuse({c.name: render(c, people=[(x, -0.8)], table=False)[0] for c in cams}, t=t, seq=i)
-            xs.append(float(cloud.points[:, 0].mean()) if len(cloud.points) else float("nan"))
-            fresh.append(bool(cloud.extra.get("new_person")))
-        return fusion, np.array(xs), fresh
-
-    fusion, xs, fresh = run(FusionConfig(still_dormant=0.015))
-    due = round(10 * (0.5 + 0.2 + 0.3))  # still_after_s + still_settle_s + still_window_s at 10 Hz
-    assert fusion.dormant == 1 and fusion.woken == 1 and fusion.released == 0, (fusion.dormant, fusion.woken)
-    assert np.all(np.abs(xs[: due - 1]) < 0.15), xs  # before it is judged: the figure, as without it
-    asleep = np.isnan(xs)
-    assert asleep[due + 1 : 20].all() and fusion.dormant_groups >= 20 - due - 1, xs  # standing: nothing sent
-    back = int(np.argmax(~asleep[due + 1 :])) + due + 1  # the first cloud sent again
-    assert 20 <= back <= 24 and not asleep[back:].any(), xs  # it walks: sent again, and kept
-    assert fresh[back] and not any(fresh[:back]), fresh
-    assert np.all(np.abs(xs[back:] - 0.5 * (np.arange(back, 40) / 10 - 2.0)) < 0.15), xs
-    assert not fusion.static.lookup(np.array([[0.17, -0.8, 1.2], [-0.17, -0.8, 1.2]]), 4.0).any()  # no scene
-    off, xs_off, _ = run(FusionConfig())
-    assert off.dormant == 0 and not np.isnan(xs_off).any()
-    scenery, xs_sc, _ = run(FusionConfig(still_scenery=0.015))
-    assert scenery.scenery == 1 and np.isnan(xs_sc[due + 1 : 20]).all(), xs_sc
-    assert scenery.static.lookup(np.array([[0.17, -0.8, 1.2], [-0.17, -0.8, 1.2]]), 4.0).all()  # scene
 
 
 def test_a_cluster_let_go_marks_the_voxels_round_it_with_still_grow():
@@ -803,9 +727,7 @@ def test_a_cluster_let_go_marks_the_voxels_round_it_with_still_grow():
 
 @pytest.mark.parametrize("key,value", [("still_release", "yes"), ("still_window_s", -1.0), ("still_max", 1.5),
                                        ("moving_min", -0.1), ("still_after_s", 0.0), ("still_settle_s", -0.1),
-                                       ("still_grow", -1), ("still_grow", 1.5), ("still_scenery", -0.01),
-                                       ("still_scenery", 1.5), ("still_dormant", -0.01),
-                                       ("still_dormant", 1.5)])
+                                       ("still_grow", -1), ("still_grow", 1.5)])
 def test_still_release_config_is_checked(key, value):
     with pytest.raises(ValueError, match=f"fusion.{key}"):
         FusionConfig(**{key: value})
@@ -997,74 +919,3 @@ def test_follow_takes_the_cluster_nearest_the_last_cloud_not_the_largest(scene2)
     assert Fusion(cams, FusionConfig())._followed_cluster(far, lf, cf, last, t=0.2).sum() == 1500  # < 1.3
 
 
-def test_view_acquire_takes_a_person_who_walks_outside_the_common_view_and_nothing_that_stands():
-    """Someone first seen by one camera only (outside cam0's view, whole in cam1's) is never in
-    the working volume, so nobody is sent; with ``view_acquire`` the readings in front of the
-    farthest their pixel has had are clustered, and the person is taken once they have walked
-    ``view_acquire_move_m``, then followed. The same person standing still is never taken: the
-    first frames are all background."""
-    cams = rig(2)
-    walk = [(1.6 - 0.05 * i, 1.3) for i in range(14)]  # 39-50 deg off cam0's axis, in cam1's view
-    stand = [walk[0]] * 14
-    got = {}
-    runs = (("off", walk, False, 0.0), ("walk", walk, True, 0.0), ("stand", stand, True, 0.0),
-            ("front only", walk, False, 0.5))  # follow_front keeps the background, takes nobody
-    for name, path, on, front in runs:
-        fusion = Fusion(cams, FusionConfig(view_acquire=on, view_acquire_move_m=0.3, follow_front=front))
-        clouds = []
-        for i, xy in enumerate(path):
-            rendered = {c.name: render(c, people=(xy,), table=False) for c in cams}
-            depths = {k: v[0] for k, v in rendered.items()}
-            clouds.append((fusion.fuse(depths, t=i / 30, seq=i, return_pixels=True),
-                           {k: v[1] for k, v in rendered.items()}, depths))  # fmt: skip
-        got[name] = (clouds, fusion)
-    assert all(len(c) < 30 for c, _, _ in got["off"][0])
-    assert all(len(c) < 30 for c, _, _ in got["front only"][0]) and got["front only"][1].acquired == 0
-    assert all(len(c) < 30 for c, _, _ in got["stand"][0]) and got["stand"][1].acquired == 0
-    clouds, fusion = got["walk"]
-    first = next(i for i, (c, _, _) in enumerate(clouds) if c.extra.get("acquired"))
-    assert fusion.acquired == 1 and 6 <= first <= 11  # once 0.3 m walked (0.05 m a frame), not before
-    cloud, labels, depths = clouds[first]
-    assert cloud.extra.get("new_person") and len(cloud) > 300 and cloud.cameras == ("cam1",)
-    prec, rec = precision_recall(cloud, labels, depths, FusionConfig().stride)
-    assert prec >= 0.99 and rec >= 0.95
-    assert np.linalg.norm(np.median(cloud.points[:, :2], axis=0) - walk[first]) < 0.2
-    assert all(c.extra.get("followed") for c, _, _ in clouds[first + 1 :])  # the rescue follows from there
-    with pytest.raises(ValueError, match="view_acquire_move_m"):
-        FusionConfig(view_acquire_move_m=-1.0)
-    with pytest.raises(ValueError, match="fusion.view_acquire"):
-        FusionConfig(view_acquire="yes")
-    for bad in (-0.1, 1.5, "half"):
-        with pytest.raises(ValueError, match="fusion.follow_front"):
-            FusionConfig(follow_front=bad)
-
-
-def test_follow_front_takes_no_furniture_the_person_walked_past():
-    """The follow out of the common view takes the person-sized cluster nearest the last cloud;
-    a box of a person's size that stood there from the first group is never in front of what
-    its pixels saw, so with ``follow_front`` it is passed over for the person walking on."""
-    cams = rig(2)
-    fusion = Fusion(cams, FusionConfig(follow_front=0.5))
-    depths0 = {c.name: render(c, people=((1.6, 1.2),), table=False)[0] for c in cams}
-    fusion.fuse(depths0, t=0.0, seq=0)
-    for cam, d in depths0.items():  # the first group is all background, the person included
-        assert fusion._farthest[cam].shape == d[:: fusion.config.stride, :: fusion.config.stride].shape
-    tab = fusion._tables["cam1"]
-    d = depths0["cam1"][:: fusion.config.stride, :: fusion.config.stride]
-    pix = tab.pixels[d > 0][:50]
-    assert not fusion._in_front(tab, d, pix).any()
-    nearer = d - 0.5  # the same pixels half a metre nearer: in front at 2-4 m
-    assert fusion._in_front(tab, nearer, pix).all()
-    # in _followed_cluster: a furniture-like cluster whose points are not in front is skipped
-    rng = np.random.default_rng(0)
-    shelf = rng.uniform((1.0, 1.0, 0.1), (1.4, 1.3, 1.7), (400, 3)).astype(np.float32)
-    person = rng.uniform((1.8, 1.0, 0.1), (2.1, 1.3, 1.7), (400, 3)).astype(np.float32)
-    cand = np.vstack([shelf, person])
-    labels = np.r_[np.zeros(400, np.int32), np.ones(400, np.int32)]
-    last = (np.array([1.0, 1.0, 0.0]), np.array([2.0, 1.3, 1.7]), 0.0, np.array([1.3, 1.15, 0.9]))
-    front = np.r_[np.zeros(400, bool), np.ones(400, bool)]
-    took = fusion._followed_cluster(cand, labels, 2, last, 0.1)
-    assert took[:400].all() and not took[400:].any()  # nearest: the shelf
-    took = fusion._followed_cluster(cand, labels, 2, last, 0.1, front)
-    assert took[400:].all() and not took[:400].any()
-    assert fusion._followed_cluster(cand, labels, 2, last, 0.1, np.zeros(800, bool)) is None
