@@ -157,11 +157,6 @@ fusion:                    # depth -> one segmented person cloud in the world fr
   #                        # readings within its box (grown by view_rescue) stay, one camera's view of the person (0 = off)
   # follow_nearest: true   # ...and with no person left in the common view, the person-sized cluster nearest the
   #                        # last cloud is the person (false: the largest, none when wider than a person)
-  # view_acquire: false    # with nobody in the common view, a person-shaped cluster in front of what each pixel
-  #                        # saw farthest is taken once it has walked view_acquire_move_m (docs/fusion.md)
-  # view_acquire_move_m: 0.3
-  # follow_front: 0.0      # the follow out of the common view passes over clusters with less than this share
-  #                        # in front of what their pixels saw farthest: furniture (0 = off; docs/fusion.md)
   # floor_fit: true        # fit the floor plane (RANSAC) and crop floor_height above it, not above z = 0
   # floor_fit_every: 15    # groups between two floor fits
   # floor_fit_band: 0.12   # a fit uses the points within this of the current floor plane
@@ -181,12 +176,6 @@ fusion:                    # depth -> one segmented person cloud in the world fr
   # still_after_s: 0.5     # a voxel occupied this long (gaps of at most still_gap_s) is settled
   # still_settle_s: 0.2    # the watch begins once the map has had still_after_s + this to settle
   # still_grow: 1          # a cluster let go marks its voxels static and those this many voxels round them
-  # still_scenery: 0.0     # a still cluster sent first whose mean share stayed below this is scenery: let go
-  #                        # without waiting for a mover, and the next person-shaped cluster or none is sent
-  #                        # (0 = off, the default; 0.015 was tried: docs/fusion.md)
-  # still_scenery_s: 0.5   # ...judged only this long after still_window_s (a gesture repeated in place settles)
-  # still_dormant: 0.0     # the same judgement, undone when it moves: not sent (nothing made static) until
-  #                        # its moving share exceeds still_max, then sent as a new person (0 = off)
 
 tracker:                   # annealed partitioned particle filter (paper IV)
   # particles: 2000        # particles per partition (the paper used 2000)
