@@ -99,7 +99,7 @@ def survival_beta(ll: np.ndarray, survival, tol: float = 1e-3, max_iter: int = 4
         lo, hi = np.where(g > 0, t, lo), np.where(g > 0, hi, t)
         dw, dw2 = np.einsum("ij,ij->i", d, w), np.einsum("ij,ij->i", d, w2)
         slope = 2.0 * np.log(10.0) * beta * (dw / s1 - dw2 / s2)
-        with np.errstate(divide="ignore", invalid="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # a flat slope: bisection
             newton = t - g / slope
         t = np.where((newton >= lo) & (newton <= hi), newton, 0.5 * (lo + hi))
     beta = np.where(flat, 1.0, 10.0**t * scale)
