@@ -312,15 +312,6 @@ tracker:                   # annealed partitioned particle filter (paper IV)
   #   softness: 0.05       # m of excess beyond it that costs one alpha^2 per scored point
   #   seen_below: 0.15     # only while the cloud has min_points points below this fraction of the height
   #   min_points: 5
-  # garment:               # a loose skirt's or coat's points held from the legs (docs/tracking.md)
-  #   enabled: false       # true: fit the shell each frame and hold it (off: it cost two headings)
-  #   top: 0.12            # the fitted band: from this far below the hip joint centres (m at 1.75 m)...
-  #   reach: 1.15          # ...to this many thigh lengths below them
-  #   waist: 0.10          # the shell is held up to this height above the hip joint centres (m at 1.75 m)
-  #   tol: 0.03            # half-width of the shell (m at 1.75 m)
-  #   sectors: 16          # directions around the vertical axis...
-  #   min_sectors: 13      # ...that the shell's points must reach (two points each)
-  #   min_points: 40       # points on the shell
   # free_space:            # where a camera sees through, the limbs are not (docs/tracking.md)
   #   enabled: false       # true: charge limb samples a camera sees past (off: more wrong headings)
   #   points: 8.0          # unexplained points each such sample costs, per camera

@@ -81,6 +81,9 @@ def test_every_key_is_documented_in_the_default_file():
         ("logging: {level: loud}\n", "logging.level", "expected one of"),
         ("tracker:\n  particles: 3\n", "tracker.particles", ">= 10"),
         ("tracker:\n  partcles: 3\n", "tracker.partcles", "unknown key"),
+        # mechanisms taken out (docs/tracking.md): a file that still names one is refused
+        ("tracker:\n  garment: {enabled: true}\n", "tracker.garment", "unknown key"),
+        ("fusion:\n  still_dormant: 0.015\n", "fusion.still_dormant", "unknown key"),
         ("fusion:\n  room_box: [[0, 0], [1, 1, 1]]\n", "fusion.room_box[0]", "3 items"),
         ("grouping:\n  rate_hz: fast\n", "grouping.rate_hz", "expected a number"),
         ("cameras: {a: 1}\n", "cameras", "expected a list"),

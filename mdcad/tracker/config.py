@@ -8,7 +8,7 @@ from mdcad.tracker.bodyfit import BodyFitConfig
 
 __all__ = ["TrackerConfig", "DEFAULT_SIGMAS", "FilterConfig", "ProposalsConfig", "HeadingConfig",
            "FeetConfig", "BackwardsConfig", "CrossedLegsConfig", "RedetectConfig", "UnseenConfig",
-           "ClutterConfig", "FacingConfig", "SupportConfig", "GarmentConfig",
+           "ClutterConfig", "FacingConfig", "SupportConfig",
            "FreeSpaceConfig"]
 
 #: Per-frame motion-model standard deviations (eq. 6) per partition, in metres for the
@@ -319,54 +319,6 @@ class SupportConfig:
 
 
 @dataclass
-class GarmentConfig:
-    """``tracker.garment``: a loose garment (a skirt, a coat's skirt) is part of the person,
-    and its points are nobody's legs. Each frame, the points below the trunk's end and above
-    ``reach`` times the thigh's length under the hips are fitted with a surface of revolution
-    about a vertical axis through the middle of their extent, ``rho = r0 + t h`` (``h`` the depth below the
-    band's top; ``r0``, ``t`` by a vote of every point). When that surface's points (within
-    ``tol`` of it) cover at least ``min_sectors`` of ``sectors`` directions around the axis
-    and number ``min_points``, it is a garment: two legs cover only the few directions they
-    stand in. Its points are then held in the legs' base costs, as the head's are (a leg
-    cannot gain by folding up onto them) and the legs are scored on what is left below it;
-    the surface is never scored.
-
-    enabled: fit and hold it (False, the default: the legs are scored on every point within
-        their reach; on mdeval's development part it helped one skirted case and turned two
-        others to the wrong heading, docs/tracking.md).
-    top: the band's top, below the hip joint centres (m at a 1.75 m subject, scaled with the
-        height; the trunk model ends 0.10 below them).
-    reach: the band's bottom, in thigh lengths below the hip joint centres.
-    waist: the shell is held from the band's bottom up to this height above the hip joint
-        centres (m at 1.75 m); it is fitted in the band only, below the trunk, where bare legs
-        give no ring of points.
-    tol: half-width (m at 1.75 m) of the surface's shell.
-    sectors, min_sectors: directions around the axis, and how many the shell's points must
-        reach (at least two points each).
-    min_points: the shell's points needed.
-    """
-
-    enabled: bool = False
-    top: float = 0.12
-    reach: float = 1.15
-    waist: float = 0.10
-    tol: float = 0.03
-    sectors: int = 16
-    min_sectors: int = 13
-    min_points: int = 40
-
-    def __post_init__(self):
-        if not isinstance(self.enabled, bool):
-            raise ValueError(f"tracker.garment.enabled must be true or false, got {self.enabled!r}")
-        _check("garment", {
-            "top": (self.top >= 0.0, ">= 0"), "reach": (self.reach > 0.0, "> 0"),
-            "waist": (self.waist >= -self.top, ">= -top"), "tol": (self.tol > 0.0, "> 0"),
-            "sectors": (self.sectors >= 4, ">= 4"),
-            "min_sectors": (1 <= self.min_sectors <= self.sectors, "in [1, sectors]"),
-            "min_points": (self.min_points >= 1, ">= 1")})  # fmt: skip
-
-
-@dataclass
 class FreeSpaceConfig:
     """``tracker.free_space`` (:mod:`mdcad.tracker.freespace`): where a camera sees through, the
     body is not. Each scored limb's bones are sampled at ``fractions`` of their length; a sample
@@ -476,7 +428,6 @@ class TrackerConfig:
         height's standard proportions as its prior (:class:`~mdcad.tracker.bodyfit.BodyFitConfig`).
     clutter: the clutter term for points of the static scene (:class:`ClutterConfig`).
     support: the floor carries the body, a prior on the legs (:class:`SupportConfig`).
-    garment: a loose garment's points held from the legs (:class:`GarmentConfig`).
     free_space: where a camera sees through, the limbs are not (:class:`FreeSpaceConfig`).
     candidates: compare the other person-shaped clusters the fusion sends with the cloud
         (``fusion.candidates``): at every (re-)initialisation each is initialised on and the
@@ -523,7 +474,6 @@ class TrackerConfig:
     body_fit: BodyFitConfig = field(default_factory=BodyFitConfig)
     clutter: ClutterConfig = field(default_factory=ClutterConfig)
     support: SupportConfig = field(default_factory=SupportConfig)
-    garment: GarmentConfig = field(default_factory=GarmentConfig)
     free_space: FreeSpaceConfig = field(default_factory=FreeSpaceConfig)
     candidates: bool = True
     compare: str = "points"

@@ -79,13 +79,11 @@ OTHER_ANKLE = {"rleg": "lankle", "lleg": "rankle"}
 VELOCITY_SMOOTHING = 0.5
 
 
-def other_parts_costs(C: np.ndarray, head: np.ndarray, names, garment: np.ndarray | None = None) -> dict:
+def other_parts_costs(C: np.ndarray, head: np.ndarray, names) -> dict:
     """Per limb of ``names``, the points' costs under every part but its own two, and under
     the head ball: the minimum over the rows of ``C`` ``(9, n)`` of the other parts and
     ``head`` ``(n,)``, from one minimum per limb (the same numbers as taking each limb's
-    seven rows, in a few operations instead of a copy of seven rows per limb). ``garment``
-    ``(n,)`` (:meth:`PartitionedFilter.garment_cost`, or None) is one more such row for the
-    legs alone."""
+    seven rows, in a few operations instead of a copy of seven rows per limb)."""
     own = {name: np.minimum(C[PARTITION_PARTS[name][0]], C[PARTITION_PARTS[name][1]]) for name in LIMBS}
     rest = np.minimum(C[0], head)  # the torso and the head, in no limb
     out = {}
@@ -94,65 +92,8 @@ def other_parts_costs(C: np.ndarray, head: np.ndarray, names, garment: np.ndarra
         for other in LIMBS:
             if other != name:
                 np.minimum(base, own[other], out=base)
-        if garment is not None and name.endswith("leg"):
-            np.minimum(base, garment, out=base)
         out[name] = base
     return out
-
-
-def fit_garment(local: np.ndarray, scale: float, thigh: float, legs: float, cfg) -> np.ndarray | None:
-    """The points of a loose garment below the trunk (``tracker.garment``): ``local`` ``(n, 3)``
-    the points relative to the pelvis (between the hip joint centres), z up; the axis is vertical
-    through the middle of the band's extent (a garment hangs). Of the points in the band from
-    ``cfg.top`` (x ``scale``) to ``cfg.reach`` x ``thigh`` below the origin, every one votes, for each flare ``t``, for the radius ``r0 = rho - t h``
-    of a surface of revolution ``rho = r0 + t h`` through it (``rho`` its distance from the
-    axis, ``h`` its depth below the band's top); the most voted surface is a garment when its
-    shell (within ``cfg.tol`` x ``scale``) holds ``cfg.min_points`` points in at least
-    ``cfg.min_sectors`` of ``cfg.sectors`` directions around the axis and encloses the legs:
-    at the band's middle its radius exceeds ``legs`` (how far from the axis the thighs'
-    surfaces reach when they hang) by ``tol``. Returns the mask ``(n,)`` of the shell's points
-    (the band's, and above it up to ``cfg.waist``), or None."""
-    top, bottom = -cfg.top * scale, -cfg.reach * thigh
-    z = local[:, 2]
-    band = np.nonzero((z < top) & (z > bottom))[0]
-    if len(band) < cfg.min_points:
-        return None
-    local = local.copy()
-    lo, hi = np.percentile(local[band, 0:2], [5, 95], axis=0)
-    local[:, 0:2] -= (lo + hi) / 2  # the axis through the middle of the band's extent
-    rho = np.hypot(local[band, 0], local[band, 1])
-    h = top - z[band]
-    tol = cfg.tol * scale
-    flares = np.linspace(-0.1, 0.8, 19)
-    edges = np.arange(0.08 * scale, 0.45 * scale + tol, tol)  # bins one tol wide
-    best = (0, 0.0, 0.0)
-    for t in flares:
-        r0 = rho - t * h
-        counts = np.histogram(r0, bins=edges)[0]
-        votes = counts[:-1] + counts[1:]  # two bins: the shell of +-tol around each edge
-        k = int(np.argmax(votes))
-        if votes[k] > best[0]:
-            best = (int(votes[k]), float(t), float(edges[k + 1]))
-    if best[0] < cfg.min_points:
-        return None
-    _, t, r0 = best
-    if r0 + t * (top - bottom) / 2 < legs + tol:
-        return None  # the legs' own surfaces, not one around them
-    shell = np.abs(rho - (r0 + t * h)) < tol
-    if np.count_nonzero(shell) < cfg.min_points:
-        return None
-    az = np.arctan2(local[band[shell], 1], local[band[shell], 0])
-    sector = ((az + np.pi) / (2 * np.pi) * cfg.sectors).astype(int) % cfg.sectors
-    if np.count_nonzero(np.bincount(sector, minlength=cfg.sectors) >= 2) < cfg.min_sectors:
-        return None
-    # held: the shell from the band's bottom up to the waist (above the band, where the trunk
-    # and the hips would have given any body a ring of points, it was not fitted)
-    up = np.nonzero((z >= top) & (z < cfg.waist * scale))[0]
-    rho_up = np.hypot(local[up, 0], local[up, 1])
-    mask = np.zeros(len(local), dtype=bool)
-    mask[band[shell]] = True
-    mask[up[np.abs(rho_up - (r0 + t * (top - z[up]))) < tol]] = True
-    return mask
 
 
 def make_likelihood(config: TrackerConfig, shape: ShapeModel):
@@ -196,11 +137,7 @@ class PartitionedFilter:
         self.timing: dict[str, float] = timing if timing is not None else defaultdict(float)
         self.frame = 0
         self.static: np.ndarray | None = None  # (n,) bool: this frame's points of the static scene
-        self.points: np.ndarray | None = None  # (n, 3) this frame's points (the likelihood's)
-        self.garment_frames = 0  # frames in which a garment's points were held (tracker.garment)
         self.free = None  # this frame's FreeSpace (tracker.free_space), or None
-        self._garment_frame = -1
-        self._garment_cache = None  # (frame, points' id, pelvis, costs): one fit per frame and pelvis
         self.dt_scale = 1.0
         self.vel: np.ndarray | None = None  # (22,) smoothed DOF velocity, per second
         self._sig = {k: np.asarray(v, dtype=np.float64) for k, v in config.sigmas.items()}
@@ -256,12 +193,8 @@ class PartitionedFilter:
         return C
 
     def best_costs(self, h: Hypothesis) -> np.ndarray:
-        """``(n,)`` each point's cost under its best part of ``h`` (at its transforms ``h.W``),
-        or under the loose garment around its legs (:meth:`garment_cost`), whichever is lower:
-        the garment is part of the person, and legs folded onto it gain nothing."""
-        best = self.costs(W=h.W).min(axis=0)
-        garment = None if self.points is None else self.garment_cost(self.points, h.x)
-        return best if garment is None else np.minimum(best, garment)
+        """``(n,)`` each point's cost under its best part of ``h`` (at its transforms ``h.W``)."""
+        return self.costs(W=h.W).min(axis=0)
 
     def cost(self, h: Hypothesis) -> float:
         """The hypothesis's cost: the sum over the points of their best part's cost (eq. 8's
@@ -290,33 +223,6 @@ class PartitionedFilter:
         dist = np.linalg.norm(pts - centre, axis=1) / (f.head_radius * d.height) - 1.0  # eq. (7), a ball
         a = self.config.alpha
         return np.where(np.abs(dist) < a, dist * dist, a * a)
-
-    def garment_cost(self, pts, x) -> np.ndarray | None:
-        """Costs ``(n,)`` of the points on a loose garment below the trunk of ``x`` (0 on the
-        shell :func:`fit_garment` finds, alpha^2 elsewhere), or None when there is none or
-        ``tracker.garment`` is off. Like the head ball it is never scored: it holds the
-        garment's points in the legs' base costs. Counts the frames it held (``garment_frames``)."""
-        g = self.config.garment
-        if not g.enabled or len(pts) == 0:
-            return None
-        key = (self.frame, id(pts), np.asarray(x[0:3], dtype=np.float64).tobytes())
-        if self._garment_cache is not None and self._garment_cache[0] == key:
-            return self._garment_cache[1]
-        out = self._garment_cost(pts, x, g)
-        self._garment_cache = (key, out)
-        return out
-
-    def _garment_cost(self, pts, x, g) -> np.ndarray | None:
-        # a garment hangs: the band and the axis are vertical, through the pelvis's height
-        local = np.asarray(pts, dtype=np.float64) - np.asarray(x[0:3], dtype=np.float64)
-        d = self.dims
-        legs = d.hip_width / 2 + self.shape.parts[PARTITION_PARTS["rleg"][0]].b_right
-        mask = fit_garment(local, d.scale, d.upper_leg, legs, g)
-        if mask is None:
-            return None
-        if self.frame != self._garment_frame:
-            self.garment_frames, self._garment_frame = self.garment_frames + 1, self.frame
-        return np.where(mask, 0.0, self.config.alpha**2)
 
     def limb_score(self, name, ctx, R_t, root):
         """Score function of one limb partition: ``(m, 4)`` angles -> ``(m,)`` (``k``: its first
@@ -467,11 +373,10 @@ class PartitionedFilter:
         W, joints = fk.world_to_part()[0], fk.joints[0]
         C = self.costs(W=W)
         head = self.head_cost(pts, x)
-        garment = self.garment_cost(pts, x)
         top = self.support_top(pts)
         for batch in [(name,) for name in limbs] if init else (LIMBS,):
             jobs, scored = [], {}
-            bases = other_parts_costs(C, head, batch, garment)
+            bases = other_parts_costs(C, head, batch)
             for name in batch:
                 dof = list(PARTITIONS[name])
                 base = bases[name]

@@ -115,7 +115,7 @@ class Initialiser:
                 if c is not None:
                     h = c.hypothesis  # out of view: nothing to judge it by (see UnseenLimbs)
             h.W = filt.fk(h.x).world_to_part()[0]
-            total = -filt.cost(h)  # with a loose garment's points held (tracker.garment)
+            total = -filt.cost(h)
             hyps.append((total, Hypothesis(h.x.copy(), {k: v.copy() for k, v in h.particles.items()})))
         hyps.sort(key=lambda e: -e[0])
         return hyps

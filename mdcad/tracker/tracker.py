@@ -370,7 +370,6 @@ class Tracker:
         """The points the likelihood scores; the static scene's floored (the clutter term, eq. 8)."""
         cfg = self.config
         self.filter.static = static
-        self.filter.points = pts
         if static is None:
             self.lik.set_points(pts)
         else:

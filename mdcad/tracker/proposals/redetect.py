@@ -81,12 +81,11 @@ class Redetect(Proposal):
         R_t, pelvis = torso_frame(x[None, 0:6])
         C = filt.costs(W=W)
         head = filt.head_cost(pts, x)
-        garment = filt.garment_cost(pts, x)
         found = False
         top = filt.support_top(pts)
         for name in LIMBS:
             dof = list(PARTITIONS[name])
-            base = other_parts_costs(C, head, (name,), garment)[name]  # C as a limb re-found before left it
+            base = other_parts_costs(C, head, (name,))[name]  # C as a limb re-found before left it
             root, idx = filt.limb_reach(name, pts, base, R_t, pelvis)
             if not self.due(name, C, head, idx):
                 continue
