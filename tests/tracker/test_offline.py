@@ -167,3 +167,42 @@ def test_track_to_file_writes_one_pose_per_frame_and_keeps_the_old_file_on_an_er
         track_to_file(rec, tracker(rec), OutputFile(path), exports, max_frames=10, progress=fail)
     assert exports.discarded and len(path.read_text().splitlines()) == 10  # the earlier file stays
     assert not list(tmp_path.glob(".*partial*"))
+
+
+def test_race_lookback_holds_a_races_frames_and_gives_those_that_showed_the_loser_the_winners_pose():
+    """tracker.proposals.heading.lookback: poses wait while a race is on and come out in order when
+    it is decided, the revised frames with the winner's pose; a lost frame stays lost, an unsure
+    one may be revised; with lookback off each pose comes out at once as it was."""
+    from types import SimpleNamespace
+
+    from mdcad.tracker.offline import RaceLookback
+    from mdcad.tracker.pose import LOW_SCORE, PoseEstimate
+
+    def pose(i, lost=False, unsure=False):
+        return PoseEstimate(i, i / 30, lost or unsure, np.zeros(22), np.zeros((14, 3)),
+                            extra={"reason": LOW_SCORE} if unsure else {})  # fmt: skip
+
+    race = SimpleNamespace(active=True, revised=[])
+    heading = SimpleNamespace(lookback=True)
+    tracker = SimpleNamespace(race=race, frames=0, config=SimpleNamespace(proposals=SimpleNamespace(heading=heading)),
+                              revised_pose=lambda p, x, score, unseen: PoseEstimate(p.seq, p.t, False, x, p.joints,
+                                                                                   score, unseen=unseen))  # fmt: skip
+    lb = RaceLookback(tracker)
+    out = []
+    for i, p in enumerate([pose(0), pose(1, lost=True), pose(2, unsure=True), pose(3)], 1):
+        tracker.frames = i
+        if i == 4:  # the race is decided in frame 4: frames 1-3 had shown the loser
+            race.active = False
+            race.revised = [(f, np.full(22, float(f)), 0.8, []) for f in (1, 2, 3)]
+        out += lb.push(f"cloud{i}", p)
+        assert (len(out) == 0) == (i < 4)
+    assert [c for c, _ in out] == ["cloud1", "cloud2", "cloud3", "cloud4"]
+    assert [p.seq for _, p in out] == [0, 1, 2, 3] and lb.revised == 2 and race.revised == []
+    assert out[0][1].dof[0] == 1.0 and not out[0][1].lost and out[0][1].score == 0.8  # revised
+    assert out[1][1].lost and out[1][1].dof[0] == 0.0  # lost: kept as it was
+    assert out[2][1].dof[0] == 3.0 and not out[2][1].lost  # unsure: the winner's pose, its own score
+    assert out[3][1].dof[0] == 0.0  # the decided frame showed the winner
+    race.active = True
+    assert lb.push("c5", pose(4)) == [] and [c for c, _ in lb.flush()] == ["c5"] and lb.flush() == []
+    heading.lookback = False
+    assert RaceLookback(tracker).push("c6", pose(5))[0][0] == "c6"
