@@ -222,7 +222,7 @@ def levels(seconds: float, which: str = "all", stride: int = 1, recording: Path 
             tracker.set_work(steps[i])
             times = StageTimes()
             poses = [p.to_message() for _, p in iter_poses(rec, tracker, cfg.fusion, cfg.grouping, times,
-                                                           stride=stride, lookback=False)]  # as live  # fmt: skip
+                                                           stride=stride)]  # fmt: skip
             avg = evaluate(gt, poses).table()["markers"]["Avg"]
             out.append({"level": i, "stride": stride, **steps[i].as_dict(), "track_ms": times.per_frame_ms()["track"],
                         "mean_m": avg["mean"], "lt10_pct": avg["lt_0.10"], "ge20_pct": avg["ge_0.20"],
@@ -251,7 +251,7 @@ def storm(rec_dir: str, cameras: list[str] | None, particles: int, frames: int,
         tracker = kind(tcfg, rec.cameras, subject=rec.subject)
         times, lost, searched = [], [], []
         t0, inits = time.perf_counter(), 0
-        for _, pose in iter_poses(rec, tracker, cfg.fusion, cfg.grouping, max_frames=frames, lookback=False):
+        for _, pose in iter_poses(rec, tracker, cfg.fusion, cfg.grouping, max_frames=frames):
             t1 = time.perf_counter()
             times.append(t1 - t0)  # the frame's whole step (estimate and finish)
             lost.append(bool(pose.lost))

@@ -79,7 +79,7 @@ def run(args) -> int:
     say(f"frames {n}  time {elapsed:.1f} s  {n / max(elapsed, 1e-9):.1f} fps  lost {lost} "
         f"({100.0 * lost / max(n, 1):.1f}%{unsure})  initialisations {tracker.initialisations}  "
         f"limb re-detections {tracker.redetections}  heading switches {tracker.heading_switches}  "
-        f"legs uncrossed {tracker.uncrossings}  race frames revised {result.revised}")  # fmt: skip
+        f"legs uncrossed {tracker.uncrossings}")  # fmt: skip
     say(f"per frame: read {ms['read']:.1f} ms, fusion {ms['fusion']:.1f} ms (its own thread), "
         f"likelihood {lik_ms:.1f} ms, rest of filter {ms['track'] - lik_ms:.1f} ms, "
         f"writing {1000 * write_s / max(n, 1):.2f} ms; likelihood device: {device}")  # fmt: skip

@@ -116,9 +116,6 @@ class HeadingConfig:
     walk_evidence_m: pelvis travel (m) after which the heading that walks forwards is preferred...
     walk_cost_margin: ...unless it fits worse by more than this fraction;
     walk_along_cos: ...and only when the pelvis went within this cosine of the heading's axis.
-    lookback: offline outputs (``mdcad track``, ``mdcad bench``: :func:`mdcad.tracker.offline.iter_poses`)
-        hold the poses of a race's frames until it is decided and give each the winner's pose of that
-        frame (a fixed-lag smoother of up to ``verify_frames`` frames); the live stream cannot wait.
     """
 
     enabled: bool = True
@@ -126,7 +123,6 @@ class HeadingConfig:
     walk_evidence_m: float = 0.15
     walk_cost_margin: float = 0.03
     walk_along_cos: float = 0.5
-    lookback: bool = False
 
     def __post_init__(self):
         _check("proposals.heading", {

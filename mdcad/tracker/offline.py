@@ -25,7 +25,6 @@ from mdcad.tracker.tracker import Tracker
 __all__ = [
     "iter_groups",
     "iter_poses",
-    "RaceLookback",
     "prefetch",
     "StageTimes",
     "offline_configs",
@@ -152,52 +151,13 @@ class StageTimes:
         return {k: round(1000.0 * getattr(self, k) / n, 3) for k in ("read", "fusion", "track")}
 
 
-class RaceLookback:
-    """``tracker.proposals.heading.lookback``: the poses of a heading race's frames are held until
-    the race is decided, and those that showed the loser get the winner's pose of their frame
-    (:attr:`~mdcad.tracker.proposals.heading.HeadingRace.revised`): a fixed-lag smoother over
-    at most ``tracker.verify_frames`` frames, for outputs that can wait (the live stream
-    cannot). :meth:`push` takes each frame's pose as it comes and returns the ``(cloud, pose)``
-    pairs due, in order; :meth:`flush` the ones still held. ``revised``: poses replaced so far."""
-
-    def __init__(self, tracker: Tracker):
-        self.tracker = tracker
-        self.race = getattr(tracker, "race", None)
-        self.on = self.race is not None and tracker.config.proposals.heading.lookback
-        self.held: list = []  # [frame index, cloud, pose]
-        self.revised = 0
-
-    def push(self, cloud: PointCloud, pose: PoseEstimate) -> list[tuple[PointCloud, PoseEstimate]]:
-        if not self.on:
-            return [(cloud, pose)]
-        self.held.append([self.tracker.frames, cloud, pose])
-        if self.race.revised:
-            fix = {r[0]: r[1:] for r in self.race.revised}
-            self.race.revised = []
-            for item in self.held:
-                r = fix.get(item[0])
-                if r is not None and (not item[2].lost or item[2].unsure):  # a lost frame stays lost
-                    item[2] = self.tracker.revised_pose(item[2], *r)
-                    self.revised += 1
-        return [] if self.race.active else self.flush()
-
-    def flush(self) -> list[tuple[PointCloud, PoseEstimate]]:
-        out = [(c, p) for _, c, p in self.held]
-        self.held = []
-        return out
-
-
 def iter_poses(recording, tracker: Tracker, fusion_config: FusionConfig | None = None,
                grouping: GroupingConfig | None = None, times: StageTimes | None = None,
                max_frames: int | None = None, overlap: bool = True, stride: int = 1,
-               lookback: bool | RaceLookback = True) -> Iterator[tuple[PointCloud, PoseEstimate]]:  # fmt: skip
+               ) -> Iterator[tuple[PointCloud, PoseEstimate]]:  # fmt: skip
     """Track an opened offline recording (``mdcad.sensors.recorded.open_offline``).
 
-    Yields ``(cloud, pose)`` per fused group, in order. With ``lookback`` (a
-    :class:`RaceLookback` of the caller's, or True for one of its own) and
-    ``tracker.proposals.heading.lookback`` on, the poses of a heading race's frames come out
-    when the race is decided, the frames that showed the loser with the winner's pose (False:
-    each pose as the tracker gave it, at once, as the live stream has them). ``times`` (optional) accumulates per-stage
+    Yields ``(cloud, pose)`` per fused group. ``times`` (optional) accumulates per-stage
     seconds (see :class:`StageTimes`). With ``overlap`` (the default) frames are grouped
     and fused on a thread of their own, a few clouds ahead, while the tracker steps: as
     in the daemon, fusion then costs no tracking time on a machine with a core to spare.
@@ -230,13 +190,12 @@ def iter_poses(recording, tracker: Tracker, fusion_config: FusionConfig | None =
             yield cloud
 
     clouds = prefetch(fused(), depth=3) if overlap else fused()
-    lb = lookback if isinstance(lookback, RaceLookback) else RaceLookback(tracker) if lookback else None
     try:
         while max_frames is None or times.frames < max_frames:
             t0, fused_before = time.perf_counter(), times.fusion
             cloud = next(clouds, None)
             if cloud is None:
-                break
+                return
             t2 = time.perf_counter()
             # without overlap the fusion ran in this wait: it is counted as fusion, not reading
             times.read += (t2 - t0) - (0.0 if overlap else times.fusion - fused_before)
@@ -245,12 +204,7 @@ def iter_poses(recording, tracker: Tracker, fusion_config: FusionConfig | None =
             hints.done(times.frames)
             times.track += time.perf_counter() - t2
             times.frames += 1
-            if lb is None:
-                yield cloud, pose
-            else:
-                yield from lb.push(cloud, pose)
-        if lb is not None:
-            yield from lb.flush()
+            yield cloud, pose
     finally:
         hints.close()
         clouds.close()
@@ -280,14 +234,12 @@ def offline_configs(cfg=None, particles: int | None = None, seed: int | None = N
 class TrackRun:
     """What :func:`track_to_file` did: ``written`` poses written (``lost`` of them lost,
     ``low_score`` of those tracked but too unsure: ``tracker.publish_score``) in
-    ``elapsed_s`` seconds, ``write_s`` of them writing; ``revised``: poses of heading races given
-    the winner's pose (:class:`RaceLookback`); ``interrupted``: stopped by Ctrl-C (the frames
-    done are kept, or nothing is written when there were none); ``times``: per stage."""
+    ``elapsed_s`` seconds, ``write_s`` of them writing; ``interrupted``: stopped by Ctrl-C (the
+    frames done are kept, or nothing is written when there were none); ``times``: per stage."""
 
     written: int = 0
     lost: int = 0
     low_score: int = 0
-    revised: int = 0
     elapsed_s: float = 0.0
     write_s: float = 0.0
     interrupted: bool = False
@@ -306,31 +258,22 @@ def track_to_file(recording, tracker: Tracker, out, exports, fusion_config: Fusi
     again) and on an interrupt before the first pose. ``exports`` are left open for the caller."""
     run = TrackRun()
     t_start = time.perf_counter()
-    lookback = RaceLookback(tracker)
-    frames = iter_poses(recording, tracker, fusion_config, grouping, run.times, max_frames, lookback=lookback)
-    fh = None
-
-    def write(cloud, pose):
-        tw = time.perf_counter()
-        fh.write(json.dumps(pose.to_message(), separators=(",", ":")) + "\n")
-        run.written += 1  # poses written (an interrupt may come between a frame and its line)
-        run.write_s += time.perf_counter() - tw
-        run.lost += bool(pose.lost)
-        run.low_score += pose.unsure
-        if exports.active:
-            exports.add(cloud, pose, tracker.dims, tracker.shape)
-
+    frames = iter_poses(recording, tracker, fusion_config, grouping, run.times, max_frames)
     try:
         fh = out.open("w")
         for i, (cloud, pose) in enumerate(frames, 1):
-            write(cloud, pose)
+            tw = time.perf_counter()
+            fh.write(json.dumps(pose.to_message(), separators=(",", ":")) + "\n")
+            run.written += 1  # poses written (an interrupt may come between a frame and its line)
+            run.write_s += time.perf_counter() - tw
+            run.lost += bool(pose.lost)
+            run.low_score += pose.unsure
+            if exports.active:
+                exports.add(cloud, pose, tracker.dims, tracker.shape)
             if progress is not None and i % 5 == 0:
                 progress(i, time.perf_counter() - t_start, run.lost)
     except KeyboardInterrupt:
         run.interrupted = True  # the frames done are kept: their poses and exports are written
-        if fh is not None:
-            for cloud, pose in lookback.flush():  # those a race still held, as the tracker gave them
-                write(cloud, pose)
     except BaseException:
         out.discard()
         exports.discard()
@@ -338,7 +281,6 @@ def track_to_file(recording, tracker: Tracker, out, exports, fusion_config: Fusi
     finally:
         frames.close()
     run.elapsed_s = time.perf_counter() - t_start
-    run.revised = lookback.revised
     if run.interrupted and run.written == 0:
         out.discard()
         exports.discard()

@@ -97,7 +97,7 @@ class Tracker:
         self.redetect = Redetect(p.redetect, self.filter)
         self.crossed_legs = CrossedLegs(p.crossed_legs, self.filter)
         self.race = HeadingRace(p.heading, self.filter, self.feet, self.redetect, self.initialiser.facing,
-                                self.facing, describe=self._describe)  # fmt: skip
+                                self.facing)  # fmt: skip
         self.backwards = WalkingBackwards(p.backwards, self.race, self.initialiser.facing)
         self._heights = self._height_estimator()
         self.body_report: dict = {"source": "subject.yaml" if subject else "pending"}
@@ -184,7 +184,7 @@ class Tracker:
         h = hyps[0][1]
         h.W = forward_kinematics(h.x, self.dims).world_to_part()[0]
         self.h = h
-        self.race.offer(hyps, h, pts)
+        self.race.offer(hyps, h)
         self.backwards.restart()
         self._initialisations += 1
         return float(np.mean(self.filter.best_costs(h) < self.config.alpha**2))
@@ -496,44 +496,24 @@ class Tracker:
                          "outside %.1f-%.1f m not counted)", len(self._heights.values), self.dims.height,
                          self._heights.rejected, *HEIGHT_RANGE)  # fmt: skip
 
-    def _unseen(self, h: Hypothesis, pts, score: float, joints: np.ndarray) -> list[str] | None:
-        """POSE ``unseen`` of ``h`` on ``pts`` (None when not reported): the costs its explained
-        fraction ``score`` was just computed from (cached); a frame too small to be tracked
-        supports no joint."""
-        u = self.config.proposals.unseen
-        if not u.report:
-            return None
-        C = self.filter.costs(W=h.W) if score > 0.0 else None
-        return list(JOINT_PARTS) if C is None else unseen_joints(C, self.config.alpha, u.min_points, pts, joints)
-
-    def _describe(self, h: Hypothesis, pts) -> tuple[float, list[str] | None]:
-        """The explained fraction and POSE ``unseen`` of ``h`` on this frame's points ``pts``
-        (the heading race keeps them for both of its hypotheses)."""
-        score = self.filter.explained(h)
-        return score, self._unseen(h, pts, score, self.filter.fk(h.x).joints[0])
-
-    def _pose(self, seq, t, x, score: float, points: int, unseen, lost: bool = False) -> PoseEstimate:
-        """The PoseEstimate of state ``x`` (or None: no track) with its explained fraction ``score``:
-        reported lost when ``lost`` or too unsure (``tracker.publish_score``, ``reason: low score``)."""
-        if x is None:
-            dof, joints = np.full(22, np.nan), np.full((14, 3), np.nan)
-        else:
-            dof = np.array(x, dtype=np.float64, copy=True)
-            dof[3] = (dof[3] + np.pi) % (2 * np.pi) - np.pi  # heading reported in [-pi, pi)
-            joints = self.filter.fk(x).joints[0].copy()
-        unsure = not lost and x is not None and score < self.config.publish_score
-        return PoseEstimate(seq=seq, t=t, lost=bool(lost or x is None or unsure), dof=dof, joints=joints,
-                            score=score, points=points, unseen=unseen,
-                            extra={"reason": LOW_SCORE} if unsure else {})  # fmt: skip
-
-    def revised_pose(self, pose: PoseEstimate, x: np.ndarray, score: float, unseen) -> PoseEstimate:
-        """``pose`` (of a frame a heading race showed the loser in) with the winner's state ``x``
-        there, its explained fraction ``score`` and ``unseen`` (``lookback``)."""
-        return self._pose(pose.seq, pose.t, x, score, pose.points, unseen, lost=score < self.config.lost_score)
-
     def _output(self, cloud: PointCloud, pts, lost: bool, score: float) -> PoseEstimate:
         if self.h is None:
-            return self._pose(cloud.seq, cloud.t, None, score, len(pts), None, lost)
-        joints = self.filter.fk(self.h.x).joints[0]
-        return self._pose(cloud.seq, cloud.t, self.h.x, score, len(pts), self._unseen(self.h, pts, score, joints),
-                          lost)  # fmt: skip
+            dof = np.full(22, np.nan)
+            joints = np.full((14, 3), np.nan)
+        else:
+            dof = self.h.x.copy()
+            dof[3] = (dof[3] + np.pi) % (2 * np.pi) - np.pi  # heading reported in [-pi, pi)
+            joints = self.filter.fk(self.h.x).joints[0].copy()
+        unseen = None
+        u = self.config.proposals.unseen
+        if self.h is not None and u.report:
+            # the costs the explained fraction was just computed from (cached); a frame too small
+            # to be tracked supports no joint
+            C = self.filter.costs(W=self.h.W) if score > 0.0 else None
+            unseen = list(JOINT_PARTS) if C is None else unseen_joints(C, self.config.alpha, u.min_points,
+                                                                       pts, joints)  # fmt: skip
+        # tracker.publish_score: tracked, but too little of the cloud explained to be published
+        unsure = not lost and self.h is not None and score < self.config.publish_score
+        return PoseEstimate(seq=cloud.seq, t=cloud.t, lost=bool(lost or self.h is None or unsure), dof=dof,
+                            joints=joints, score=score, points=len(pts), unseen=unseen,
+                            extra={"reason": LOW_SCORE} if unsure else {})  # fmt: skip

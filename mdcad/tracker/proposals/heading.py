@@ -7,10 +7,7 @@ other way is within ``rival_margin`` (:meth:`HeadingRace.offer`), or when the
 walking-backwards check offers its search (:meth:`HeadingRace.start`), both are tracked for
 ``tracker.verify_frames`` frames (:meth:`HeadingRace.step`); whichever has explained the clouds
 better so far is the reported track (:meth:`HeadingRace.leads`, the judge), and the other is
-dropped at the end. Each raced frame keeps both hypotheses' poses (``Race.seen``); when a race
-is decided, the frames that showed the loser are in :attr:`HeadingRace.revised` with the
-winner's pose of each, which the offline outputs report instead (``lookback``,
-:class:`mdcad.tracker.offline.RaceLookback`).
+dropped at the end.
 """
 
 from __future__ import annotations
@@ -49,16 +46,10 @@ class Race:
     feet: list | None = None
     faces: tuple | None = None  # (main, rival) face the cameras, this frame (FacingCue)
     walk_margin: float | None = None  # the walking evidence's margin (None: walk_cost_margin)
-    ids: list | None = None  # [main, rival]: 0 for the one that began as the track, 1 for the rival
-    seen: list | None = None  # per raced frame: (frame index, the id shown, {id: (x, score, unseen)})
 
     def __post_init__(self):
         if self.cost is None:
             self.cost = [0.0, 0.0]
-        if self.ids is None:
-            self.ids = [0, 1]
-        if self.seen is None:
-            self.seen = []
 
 
 class HeadingRace(Proposal):
@@ -69,17 +60,14 @@ class HeadingRace(Proposal):
     ``redetect``: limb re-detection, run on the
     rival too (it has no later frame to re-find its limbs in); ``search(frame, heading)``: a
     fresh search facing ``heading`` (:meth:`mdcad.tracker.init.Initialiser.facing`).
-    ``describe(h, points)``: the explained fraction and the unseen joints (or None) of a
-    hypothesis on a frame's points, as its pose would report them (or None: no revisions).
     ``switches``: heading switches so far; ``searches_kept``: searches across both headings
-    that replaced the race; ``revised``: ``(frame index, x, score, unseen)`` of the frames of the
-    race decided last that showed the loser (its winner's pose there), until taken.
+    that replaced the race.
     """
 
     name = "heading"
 
     def __init__(self, config: HeadingConfig, filt: PartitionedFilter, feet: FeetCue, redetect,
-                 search: Callable[[TrackFrame, float], Hypothesis], facing=None, describe=None):  # fmt: skip
+                 search: Callable[[TrackFrame, float], Hypothesis], facing=None):  # fmt: skip
         super().__init__(config.enabled)
         self.config = config
         self.filt = filt
@@ -87,9 +75,7 @@ class HeadingRace(Proposal):
         self.facing = facing
         self.redetect = redetect
         self.search = search
-        self.describe = describe
         self.current: Race | None = None
-        self.revised: list = []
         self.switches = 0
         self.searches_kept = 0
 
@@ -98,21 +84,15 @@ class HeadingRace(Proposal):
         return self.current is not None
 
     def start(self, rival: Hypothesis, start: np.ndarray, min_frames: int = 0,
-              walk_margin: float | None = None, main: Hypothesis | None = None,
-              points: np.ndarray | None = None) -> None:  # fmt: skip
+              walk_margin: float | None = None) -> None:  # fmt: skip
         """Race ``rival`` against the track from now on (``start``: the track's pelvis;
-        ``walk_margin``: the walking evidence's margin in this race, None: ``walk_cost_margin``).
-        ``main`` and ``points``: the track and the points of the frame whose pose it gave, which
-        the rival was fitted to too (that frame is the race's first, for the lookback)."""
+        ``walk_margin``: the walking evidence's margin in this race, None: ``walk_cost_margin``)."""
         self.current = Race(rival, np.array(start, dtype=np.float64, copy=True), min_frames,
                             walk_margin=walk_margin)  # fmt: skip
-        if main is not None and points is not None and self.describe is not None and self.config.lookback:
-            self._record(self.current, self.filt.frame, main, rival, points)
 
-    def offer(self, hyps: list[tuple[float, Hypothesis]], main: Hypothesis,
-              points: np.ndarray | None = None) -> None:  # fmt: skip
-        """After an initialisation that keeps ``main`` (``hyps``: its hypotheses, best first, fitted
-        to ``points``): race the first of the others that faces the other way and fits within
+    def offer(self, hyps: list[tuple[float, Hypothesis]], main: Hypothesis) -> None:
+        """After an initialisation that keeps ``main`` (``hyps``: its hypotheses, best first):
+        race the first of the others that faces the other way and fits within
         ``rival_margin`` (or none)."""
         self.current = None
         if not (self.enabled and self.filt.config.verify_frames):
@@ -122,7 +102,7 @@ class HeadingRace(Proposal):
             close = total >= best - self.config.rival_margin * abs(best)
             if turned_round(h.x, main.x) and close:
                 W = forward_kinematics(h.x, self.filt.dims).world_to_part()[0]
-                self.start(Hypothesis(h.x, h.particles, W), main.x[:2].copy(), main=main, points=points)
+                self.start(Hypothesis(h.x, h.particles, W), main.x[:2].copy())
                 return
 
     def propose(self, h: Hypothesis, frame: TrackFrame) -> Candidate | None:
@@ -178,7 +158,6 @@ class HeadingRace(Proposal):
                      frame.index, np.degrees(abs(np.angle(np.exp(1j * (rival.x[3] - main.x[3]))))))  # fmt: skip
             race.rival, main = main, rival
             race.cost.reverse()
-            race.ids.reverse()
             if race.feet is not None:
                 race.feet[0:2] = race.feet[1::-1]
             self.switches += 1
@@ -186,30 +165,13 @@ class HeadingRace(Proposal):
                 # the walking-backwards check's race is decided: the heading that walks forwards
                 # is kept (raced on, the summed costs of the fresh search's first frames could
                 # turn it back before its own walking evidence counts)
-                self._record(race, frame.index, main, race.rival, pts)
-                self._decided(race)
                 self.current = None
                 return main
-        self._record(race, frame.index, main, race.rival, pts)
         if race.frames >= filt.config.verify_frames:
-            self._decided(race)
             log.debug("frame %d: heading race over after %d frames, the track kept (summed costs %.0f, "
                       "the rival %.0f)", frame.index, race.frames, race.cost[0], race.cost[1])  # fmt: skip
             self.current = None
         return main
-
-    def _record(self, race: Race, index: int, main: Hypothesis, rival: Hypothesis, pts: np.ndarray) -> None:
-        """Both hypotheses' poses of frame ``index`` (``main`` the one it shows), for the lookback."""
-        if self.describe is None or not self.config.lookback:
-            return
-        other = (rival.x.copy(), *self.describe(rival, pts))
-        shown = (main.x.copy(), *self.describe(main, pts))  # last: the track's costs stay cached
-        race.seen.append((index, race.ids[0], {race.ids[0]: shown, race.ids[1]: other}))
-
-    def _decided(self, race: Race) -> None:
-        """The race is over and ``race.ids[0]`` won: its poses of the frames that showed the other."""
-        win = race.ids[0]
-        self.revised = [(index, *poses[win]) for index, shown, poses in race.seen if shown != win]
 
     def leads(self, race: Race, main: Hypothesis) -> bool:
         """The judge: whether the rival should be the reported track now.

@@ -135,33 +135,3 @@ def test_propose_offers_the_rival_only_when_the_judge_switches():
     c = race.propose(main, frame)
     assert c is not None and accept(c) and np.cos(c.hypothesis.x[3]) < 0
     assert race.propose(main, TrackFrame(frame.points, 2, 0.0)) is None  # no last estimate: no step
-
-
-def test_a_decided_race_gives_the_frames_that_showed_the_loser_the_winners_poses():
-    """lookback: every raced frame keeps both poses; at the race's end the frames that showed the
-    loser (the first frame, the initialisation's, included) are listed with the winner's pose,
-    explained fraction and unseen joints of that frame."""
-    main = hyp((0.0, 0.0, STAND_Z), 0.0)
-    turned = hyp((0.0, 0.0, STAND_Z), np.pi)
-    f = StandInFilter(lambda h: 10.0 if np.cos(h.x[3]) > 0 else 5.0, verify_frames=4)
-    f.frame = 7
-    feet = FeetCue(FeetConfig(enabled=False), f)
-    describe = lambda h, pts: (0.6 if np.cos(h.x[3]) > 0 else 0.9, ["lwrist"] if np.cos(h.x[3]) > 0 else [])  # noqa: E731
-    race = HeadingRace(HeadingConfig(lookback=True), f, feet, None, lambda frame, heading: None, describe=describe)
-    race.start(turned, main.x[:2], min_frames=3, main=main, points=FRAME.points)
-    shown = []
-    for i in range(8, 12):
-        main = race.step(main, TrackFrame(FRAME.points, i, 0.0), main.x.copy())
-        shown.append(round(float(np.cos(main.x[3]))))
-    assert shown == [1, 1, -1, -1] and not race.active  # the rival led from its third frame and won
-    assert [r[0] for r in race.revised] == [7, 8, 9]  # the start's frame and the two that showed the track
-    for _, x, score, unseen in race.revised:
-        assert np.cos(x[3]) < 0 and score == 0.9 and unseen == []
-    kept = make_race(lambda h: 10.0 if np.cos(h.x[3]) > 0 else 11.0, verify_frames=2)
-    kept.describe, kept.config = describe, HeadingConfig(lookback=True)
-    kept.filt.frame = 1
-    kept.start(turned, main.x[:2], main=hyp((0.0, 0.0, STAND_Z), 0.0), points=FRAME.points)
-    m = hyp((0.0, 0.0, STAND_Z), 0.0)
-    for i in (2, 3):
-        m = kept.step(m, TrackFrame(FRAME.points, i, 0.0), m.x.copy())
-    assert not kept.active and kept.revised == []  # the track won: every frame showed it
