@@ -52,6 +52,11 @@ MECHANISMS: dict[str, tuple[str, dict]] = {
     "search_motion": ("searched along their motion", {"fusion": {"search_motion": False}}),
     "follow_nearest": ("the follow's nearest cluster", {"fusion": {"follow_nearest": False}}),
     "floor_fit": ("floor fit", {"fusion": {"floor_fit": False}}),
+    "cluster_above": ("clustering above the floor band", {"fusion": {"cluster_above": 0.0}}),
+    "candidates": ("candidate clusters", {"fusion": {"candidates": 0}, "tracker": {"candidates": False}}),
+    "view_follow": ("the rescue's follow", {"fusion": {"view_follow_s": 0.0}}),
+    "static_map": ("static scene and clutter term",
+                   {"fusion": {"static_map": False}, "tracker": {"clutter": {"enabled": False}}}),
 }
 COLUMNS = ("mean", "lt_0.10", "ge_0.20", "lost_pct", "mean_all")
 
@@ -135,9 +140,9 @@ def table(a, names) -> str:
 
 
 def _key(doc: dict, prefix: str = "") -> str:
-    """``fusion.hold_s: 0.0`` from ``{"fusion": {"hold_s": 0.0}}``."""
-    (k, v), = doc.items()
-    return _key(v, f"{prefix}{k}.") if isinstance(v, dict) else f"{prefix}{k}: {json.dumps(v)}"
+    """``fusion.hold_s: 0.0`` from ``{"fusion": {"hold_s": 0.0}}`` (several keys: joined by ", ")."""
+    return ", ".join(_key(v, f"{prefix}{k}.") if isinstance(v, dict) else f"{prefix}{k}: {json.dumps(v)}"
+                     for k, v in doc.items())
 
 
 def main(argv=None) -> int:

@@ -17,26 +17,26 @@ ablate = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(ablate)
 
 
-def _leaf(obj, doc):
-    """The configured value and its default for the one key of ``doc`` (a nested mapping)."""
-    (k, v), = doc.items()
-    return _leaf(getattr(obj, k), v) if isinstance(v, dict) else (getattr(obj, k), v)
+def _leaves(obj, doc):
+    """``(value in obj, value in doc)`` for every key of ``doc`` (a nested mapping)."""
+    for k, v in doc.items():
+        yield from _leaves(getattr(obj, k), v) if isinstance(v, dict) else [(getattr(obj, k), v)]
 
 
 @pytest.mark.parametrize("name", list(ablate.MECHANISMS))
 def test_each_off_configuration_is_valid_and_changes_a_default(name):
     doc = ablate.MECHANISMS[name][1]
     default, configured = parse_config({}), parse_config(doc)
-    (section, sub), = doc.items()
-    before, off = _leaf(getattr(default, section), sub)
-    after, _ = _leaf(getattr(configured, section), sub)
-    assert after == off and before != off, (name, before, after)
+    for (before, off), (after, _) in zip(_leaves(default, doc), _leaves(configured, doc)):
+        assert after == off and before != off, (name, before, after)
 
 
 def test_key_names_the_switch():
     assert ablate._key({"fusion": {"hold_s": 0.0}}) == "fusion.hold_s: 0.0"
     assert ablate._key({"tracker": {"proposals": {"feet": {"enabled": False}}}}) == \
         "tracker.proposals.feet.enabled: false"
+    assert ablate._key({"fusion": {"candidates": 0}, "tracker": {"candidates": False}}) == \
+        "fusion.candidates: 0, tracker.candidates: false"
 
 
 def _summary(path, mean, runs):
