@@ -21,7 +21,11 @@ the means differ from its by a few millimetres), classed by what the rig saw
 * **heading**: of the samples seen whole by every camera, those whose tracked hips' right-to-left
   axis points against the true one (the markers' right-to-left axes, wrists and ankles summed):
   the body tracked turned round; and how often such poses, and the others, lean the trunk back
-  by more than 20 degrees or extend a shoulder by more than 50 degrees.
+  by more than 20 degrees or extend a shoulder by more than 50 degrees;
+* **sides**: the mean over the samples with a pose if each pair of markers (the wrists, the
+  ankles) were scored the nearer way round, its own side or the other's: how much of the error
+  is left and right taken for each other (a body turned round, legs crossed) rather than
+  markers in the wrong place.
 
 The camera positions are the true ones (``simulation.yaml``). It reads only what mdeval and
 ``mdcad track`` wrote; it changes nothing. Exit codes: 0, 2 (bad input, one line naming it).
@@ -81,6 +85,7 @@ def breakdown(out: Path, config: str = "c2_given") -> dict:
     errors: dict[tuple[str, str], list[float]] = {}
     ranges: dict[tuple[str, str, int], list[float]] = {}
     heading = {"right": [], "turned": []}
+    sides = []  # each posed sample's error with each marker pair scored the nearer way round
     used = 0
     for run in runs:
         world = _world_of(run, out / "worlds")
@@ -107,6 +112,9 @@ def breakdown(out: Path, config: str = "c2_given") -> dict:
             if ok:
                 m = np.array([p["markers"][k] for k in MARKERS], dtype=np.float64)
                 e = float(np.linalg.norm(m - mk[i], axis=1).mean())
+                sides.append(sum(min(np.linalg.norm(m[a] - mk[i][a], axis=1).sum(),
+                                     np.linalg.norm(m[a[::-1]] - mk[i][a], axis=1).sum())
+                                 for a in ([0, 1], [2, 3])) / 4.0)  # fmt: skip
                 off = float(np.hypot(*(m.mean(axis=0)[:2] - mk[i].mean(axis=0)[:2])))
                 errors.setdefault((CLASSES[cls[i]], "gross" if off > GROSS_M else "near"), []).append(e)
             whole = [c for k, c in enumerate(cams) if seen[i, k].all()]
@@ -147,11 +155,14 @@ def breakdown(out: Path, config: str = "c2_given") -> dict:
     n = sum(h["samples"] for h in out_heading.values())
     return {"config": config, "runs": used, "posed_samples": total, "mean": esum / total if total else None,
             "errors": out_errors, "ranges": out_ranges, "heading": out_heading,
+            "sides_swapped_mean": float(np.mean(sides)) if sides else None,
             "turned_pct": 100.0 * out_heading["turned"]["samples"] / n if n else None}
 
 
 def markdown(b: dict) -> str:
-    lines = [f"{b['config']}: {b['runs']} runs, {b['posed_samples']} samples with a pose, mean {b['mean']:.3f} m",
+    lines = [f"{b['config']}: {b['runs']} runs, {b['posed_samples']} samples with a pose, mean {b['mean']:.3f} m"
+             + ("" if b.get("sides_swapped_mean") is None else
+                f" ({b['sides_swapped_mean']:.3f} m with each marker pair scored the nearer way round)"),
              "", "| in view of | pose | samples [%] | mean [m] | share of the error sum [%] |",
              "| --- | --- | --- | --- | --- |"]  # fmt: skip
     for r in b["errors"]:

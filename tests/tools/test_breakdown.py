@@ -111,3 +111,17 @@ def test_bad_input_is_one_line(tmp_path, capsys, run_dir):
     assert breakdown.main([str(run_dir)]) == 2
     err = capsys.readouterr().err.strip()
     assert "no true camera poses (cameras_true)" in err and "\n" not in err
+
+
+def test_sides_swapped_scores_each_marker_pair_the_nearer_way_round(run_dir):
+    """A pose with the wrists exactly where the other's are counts as exact in the sides figure
+    (0.25 m apart on each side: 0.5 m off each as tracked), the others as tracked."""
+    swapped = BODY[[1, 0, 2, 3]]
+    poses = [_pose(0.0, BODY + 0.05), _pose(1 / 30, swapped), _pose(2 / 30, BODY + [2.0, 0.0, 0.0])]
+    (run_dir / "runs" / "walk_w1_t1_6s__c2_given" / "poses.jsonl").write_text(
+        "\n".join(json.dumps(p) for p in poses) + "\n")
+    b = breakdown.breakdown(run_dir)
+    near = math.sqrt(3) * 0.05
+    assert b["mean"] == pytest.approx((near + 0.5 * 2 / 4 + 2.0) / 3, abs=1e-5)
+    assert b["sides_swapped_mean"] == pytest.approx((near + 0.0 + 2.0) / 3, abs=1e-5)
+    assert "with each marker pair scored the nearer way round" in breakdown.markdown(b)
