@@ -177,10 +177,12 @@ def test_sigterm_with_a_failing_camera_and_overloaded_tracker(tmp_path, sim_reco
         while time.monotonic() < end:
             sub.pump(0.3)
             st = sub.status()
-            if sub.poses >= 3 and st and st["cameras"]["k1"]["state"] == "reconnecting":
+            # a tracked pose too: the tracker's cold start (its kernels built, the first search) is
+            # over, so the signal lands in the steady state this test is about, not in a build
+            if sub.poses >= 3 and sub.poses > sub.lost and st and st["cameras"]["k1"]["state"] == "reconnecting":
                 break
         assert st and st["cameras"]["k1"]["state"] == "reconnecting", (st, d.log[-2000:])
-        assert st["cameras"]["k0"]["state"] == "online" and sub.poses >= 3, st
+        assert st["cameras"]["k0"]["state"] == "online" and sub.poses >= 3 and sub.poses > sub.lost, st
         sub.close()
         rc, dt = d.terminate("failing camera + overload")
     finally:
