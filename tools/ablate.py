@@ -9,7 +9,8 @@ the table of `docs/tracking.md`, "With and without, test part, at the present de
 First the defaults (``OUT/defaults``, whose ``worlds/`` are rendered once and shared by every
 other run), then for each mechanism ``OUT/<name>`` with ``--track-config OUT/<name>/off.yaml``
 (the keys in ``MECHANISMS``), each an ``mdeval run`` with the same part, cameras, subject, clip
-lengths and seeds. A run whose ``summary.json`` is there is not run again. The table
+lengths and seeds. Run again, each ``mdeval run`` resumes: the cases it finished are not tracked
+again (an interrupted run is completed, a complete one only summarised). The table
 (``OUT/table.md``, also printed) has each run's pooled figures: mean, < 0.10 m, >= 0.20 m, lost,
 the mean with lost samples as 0.20 m, and how many runs' means moved by more than 0.005 m
 against the defaults. Exit codes: 0; 2 a bad argument; 1 a run that failed (its log named).
@@ -88,8 +89,6 @@ def config_name(a) -> str:
 def run(a, name: str) -> None:
     """One ``mdeval run`` into ``OUT/name`` (the defaults, or a mechanism off)."""
     out = a.out / name
-    if (out / "summary.json").is_file():
-        return
     out.mkdir(parents=True, exist_ok=True)
     cmd = [sys.executable, "-m", "mdeval", "run", "--part", a.part, "--seconds", str(a.seconds),
            "--circle-seconds", str(a.circle_seconds), "--cameras", str(a.cameras), "--subject", a.subject,
