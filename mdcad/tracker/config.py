@@ -9,7 +9,7 @@ from mdcad.tracker.bodyfit import BodyFitConfig
 __all__ = ["TrackerConfig", "DEFAULT_SIGMAS", "FilterConfig", "ProposalsConfig", "HeadingConfig",
            "FeetConfig", "BackwardsConfig", "CrossedLegsConfig", "RedetectConfig", "UnseenConfig",
            "ClutterConfig", "FacingConfig", "SupportConfig",
-           "FreeSpaceConfig", "PostureConfig"]
+           "FreeSpaceConfig"]
 
 #: Per-frame motion-model standard deviations (eq. 6) per partition, in metres for the
 #: pelvis translation and radians for angles, for 30 Hz frames. Ordered as the
@@ -319,52 +319,6 @@ class SupportConfig:
 
 
 @dataclass
-class PostureConfig:
-    """``tracker.posture``: people stand and move within a comfortable range of their joints
-    (a prior on the pose, judged where hypotheses are compared, not in the particles' weights).
-    A hypothesis's cost (``PartitionedFilter.cost``: the initialisation's choice of heading, the
-    heading race, the crossed-legs check) gains, per radian squared by which the trunk leans
-    back, a shoulder or a hip extends behind the body beyond these bounds, ``weight`` times the
-    frame's number of points (each point's eq. (8) cost is at most alpha^2 = 1): a body seen
-    turned round fits a bow or a reach with the trunk leaning back and the arms stretched
-    behind it, which a person hardly does.
-
-    enabled: apply it (False: the clouds alone judge).
-    weight: the cost per rad^2 of excess, as a fraction of the frame's points.
-    trunk_back_deg: the trunk's backward lean (pitch below minus this) that costs nothing.
-    shoulder_back_deg: a shoulder's extension (flexion below minus this) that costs nothing.
-    hip_back_deg: a hip's extension (flexion below minus this) that costs nothing.
-    """
-
-    enabled: bool = False
-    weight: float = 0.02
-    trunk_back_deg: float = 15.0
-    shoulder_back_deg: float = 45.0
-    hip_back_deg: float = 15.0
-
-    def __post_init__(self):
-        if not isinstance(self.enabled, bool):
-            raise ValueError(f"tracker.posture.enabled must be true or false, got {self.enabled!r}")
-        _check("posture", {
-            "weight": (self.weight >= 0.0, ">= 0"),
-            "trunk_back_deg": (0.0 <= self.trunk_back_deg <= 90.0, "in [0, 90]"),
-            "shoulder_back_deg": (0.0 <= self.shoulder_back_deg <= 90.0, "in [0, 90]"),
-            "hip_back_deg": (0.0 <= self.hip_back_deg <= 90.0, "in [0, 90]")})  # fmt: skip
-
-    def bounds(self):
-        """``(indices, lower bounds)``: the DOF the prior watches and the angle (rad) below
-        which each costs."""
-        import numpy as np
-
-        from mdcad.model.kinematics import DOF_NAMES
-
-        names = ("pitch", "r_sh_flex", "l_sh_flex", "r_hip_flex", "l_hip_flex")
-        degs = (self.trunk_back_deg, self.shoulder_back_deg, self.shoulder_back_deg,
-                self.hip_back_deg, self.hip_back_deg)  # fmt: skip
-        return np.array([DOF_NAMES.index(n) for n in names]), -np.deg2rad(np.array(degs))
-
-
-@dataclass
 class FreeSpaceConfig:
     """``tracker.free_space`` (:mod:`mdcad.tracker.freespace`): where a camera sees through, the
     body is not. Each scored limb's bones are sampled at ``fractions`` of their length; a sample
@@ -475,7 +429,6 @@ class TrackerConfig:
     clutter: the clutter term for points of the static scene (:class:`ClutterConfig`).
     support: the floor carries the body, a prior on the legs (:class:`SupportConfig`).
     free_space: where a camera sees through, the limbs are not (:class:`FreeSpaceConfig`).
-    posture: a prior on the pose in the hypotheses' costs (:class:`PostureConfig`).
     candidates: compare the other person-shaped clusters the fusion sends with the cloud
         (``fusion.candidates``): at every (re-)initialisation each is initialised on and the
         best explained kept, and while tracking the cluster nearest the track is followed
@@ -522,7 +475,6 @@ class TrackerConfig:
     clutter: ClutterConfig = field(default_factory=ClutterConfig)
     support: SupportConfig = field(default_factory=SupportConfig)
     free_space: FreeSpaceConfig = field(default_factory=FreeSpaceConfig)
-    posture: PostureConfig = field(default_factory=PostureConfig)
     candidates: bool = True
     compare: str = "points"
     candidate_switch: float = 0.3

@@ -142,7 +142,6 @@ class PartitionedFilter:
         self.vel: np.ndarray | None = None  # (22,) smoothed DOF velocity, per second
         self._sig = {k: np.asarray(v, dtype=np.float64) for k, v in config.sigmas.items()}
         self._cost_cache: tuple | None = None  # (frame, W, C) of the last costs call
-        self._posture_bounds = config.posture.bounds()  # tracker.posture's DOF and bounds
         self._fk_cache: list = []  # (pose bytes, dims, FKResult) of the last two poses
 
     # ------------------------------------------------------------------ body and likelihood
@@ -199,20 +198,8 @@ class PartitionedFilter:
 
     def cost(self, h: Hypothesis) -> float:
         """The hypothesis's cost: the sum over the points of their best part's cost (eq. 8's
-        negative log-likelihood, up to its scale), at its transforms ``h.W``, plus the posture
-        prior's (``tracker.posture``, :meth:`posture_cost`)."""
-        best = self.best_costs(h)
-        return float(best.sum()) + self.posture_cost(h.x, len(best))
-
-    def posture_cost(self, x: np.ndarray, points: int) -> float:
-        """``tracker.posture``: ``weight`` x ``points`` per rad^2 by which the trunk leans back
-        or a shoulder or hip extends beyond the comfortable bounds at pose ``x`` (0 when off)."""
-        p = self.config.posture
-        if not p.enabled or not p.weight:
-            return 0.0
-        idx, lower = self._posture_bounds
-        excess = np.maximum(lower - np.asarray(x, dtype=np.float64)[idx], 0.0)
-        return float(p.weight * points * np.dot(excess, excess))
+        negative log-likelihood, up to its scale), at its transforms ``h.W``."""
+        return float(self.best_costs(h).sum())
 
     def explained(self, h: Hypothesis) -> float:
         """The fraction of the points some part of ``h`` explains (cost below alpha^2); the
