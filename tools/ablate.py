@@ -47,6 +47,7 @@ MECHANISMS: dict[str, tuple[str, dict]] = {
     "new_person": ("a cluster taken afresh searched at once", {"tracker": {"new_person": False}}),
     "cloud_anchor": ("cloud anchor", {"tracker": {"cloud_anchor": 0.0}}),
     "still_release": ("still release", {"fusion": {"still_release": False}}),
+    "confirm": ("confirmation by motion", {"fusion": {"confirm_moves": 0}}),
     "static_person_max": ("static person-shaped clusters", {"fusion": {"static_person_max": 1.0}}),
     "person_cut_view": ("cut-off people", {"fusion": {"person_cut_view": False}}),
     "hold": ("the person held", {"fusion": {"hold_s": 0.0}}),

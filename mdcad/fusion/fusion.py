@@ -210,6 +210,19 @@ class FusionConfig:
     still_after_s: float = 0.5  # a voxel occupied this long (with gaps of at most still_gap_s) is settled
     still_settle_s: float = 0.2  # the groups are watched once the map has had still_after_s + this to settle
     still_grow: int = 1  # a cluster let go marks its voxels static and those this many voxels round them
+    # a person moves: the cluster sent first is confirmed once it has moved (a moving share above
+    # still_max) in this many groups since it was taken; until then, while something else moves
+    # (a person-shaped cluster with moving_min, or at least confirm_motion_px strided pixels of a
+    # camera's readings outside the common view changed by more than the background tolerance
+    # within confirm_motion_s), the group carries extra["unconfirmed"] and the tracker reports its
+    # pose lost (reason "still"); a scene in which nothing moves (a frame shown again and again)
+    # is never held back (0 = off)
+    confirm_moves: int = 2
+    confirm_motion_px: int = 50
+    confirm_motion_s: float = 0.5
+    # the still watch's voxels occupied since its first this long count as settled at once (what
+    # was there from the start has not moved), so a cluster's moving share reads from then on
+    still_from_start_s: float = 0.1
 
     @property
     def stride(self) -> int:
@@ -227,9 +240,11 @@ class FusionConfig:
         if self.method not in ("stride", "voxel"):
             bad("method", f"must be 'stride' or 'voxel', got {self.method!r}")
         for key in ("factor", "voxel_stride", "background_frames", "min_cluster_points", "max_people",
-                    "min_views", "floor_fit_every", "candidates", "still_grow"):  # fmt: skip
+                    "min_views", "floor_fit_every", "candidates", "still_grow", "confirm_moves",
+                    "confirm_motion_px"):  # fmt: skip
             v = getattr(self, key)
-            low = 0 if key in ("background_frames", "min_views", "candidates", "still_grow") else 1
+            low = 0 if key in ("background_frames", "min_views", "candidates", "still_grow", "confirm_moves",
+                               "confirm_motion_px") else 1
             if isinstance(v, bool) or not isinstance(v, int) or v < low:
                 bad(key, f"must be an integer >= {low}, got {v!r}")
         if math.isqrt(self.factor) ** 2 != self.factor:
@@ -241,7 +256,8 @@ class FusionConfig:
                     "static_hold_s",
                     "floor_fit_band", "floor_fit_max_tilt_deg", "floor_fit_max_shift",
                     "static_person_max", "still_window_s", "still_max", "moving_min", "still_gap_s",
-                    "still_after_s", "still_settle_s", "cluster_above", "hold_s", "search_max_speed"):  # fmt: skip
+                    "still_after_s", "still_settle_s", "cluster_above", "hold_s", "search_max_speed",
+                    "confirm_motion_s", "still_from_start_s"):  # fmt: skip
             v = getattr(self, key)
             positive = key not in (
                 "min_depth",
@@ -263,6 +279,7 @@ class FusionConfig:
                 "still_settle_s",
                 "cluster_above",
                 "hold_s",
+                "still_from_start_s",
             )
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0 \
                     or (positive and v == 0):  # fmt: skip
@@ -322,6 +339,7 @@ class _CamTable:
     skip_run: int = 0  # garbage frames in a row (0 after a good one)
     last_skip: str = ""
     points: int = 0  # points contributed to the last cloud
+    recent: list = field(default_factory=list)  # the last (strided depth, outside mask) (confirm_moves)
 
 
 class Fusion:
@@ -362,9 +380,15 @@ class Fusion:
         self.static = StaticMap(cfg.static_voxel, cfg.static_after_s, hold_s=cfg.static_hold_s) \
             if cfg.static_map and cfg.segment else None  # fmt: skip
         # the person-shaped clusters' voxels, person or not: which of them stay put (still_release)
-        self.still = StaticMap(cfg.static_voxel, cfg.still_after_s, gap_s=cfg.still_gap_s, hold_s=0.0) \
+        self.still = StaticMap(cfg.static_voxel, cfg.still_after_s, gap_s=cfg.still_gap_s, hold_s=0.0,
+                               from_start_s=cfg.still_from_start_s if cfg.confirm_moves else None) \
             if cfg.still_release and self.static is not None else None  # fmt: skip
         self._watched: _Watched | None = None
+        self._moved_t: float | None = None  # the last group in which something else moved (confirm_moves)
+        self._moves: list = []  # [centroid (2,), groups moved, last seen] per person-shaped cluster
+        self._first_moves = 0  # ...of the cluster sent first in the last group
+        self._changed: np.ndarray | None = None  # this group's changed readings outside the common view
+        self.unconfirmed = 0  # groups sent with extra["unconfirmed"]
         self._still_start: float | None = None
         self.released = 0  # clusters let go as still (still_release)
         self._depths: dict[str, np.ndarray] = {}  # this group's strided depth per camera read here
@@ -589,6 +613,8 @@ class Fusion:
             pixs.append(pix)
         if self._collect_floor:
             self._fit_floor()
+        if cfg.confirm_moves and self.still is not None:
+            self._motion_outside(outside, t)
         if parts:
             points = np.concatenate(parts)
             cam_ids = np.concatenate(ids)
@@ -649,6 +675,9 @@ class Fusion:
                 fresh = (fresh or self.released != released) and bool(people)
             if fresh:
                 extra["new_person"] = True
+            if people and self._unconfirmed(people[0], t):
+                extra["unconfirmed"] = True
+                self.unconfirmed += 1
             extra["people"] = [{"centroid": c.centroid.tolist(), "size": c.size, "lo": c.lo.tolist(),
                                 "hi": c.hi.tolist()} for c in people[: cfg.max_people]]  # fmt: skip
             if people:
@@ -767,6 +796,8 @@ class Fusion:
         moving = {c.label: float(unsettled[c.label] / size[c.label]) for c in persons}
 
         first = people[0]
+        if cfg.confirm_moves:
+            self._count_moves(persons, moving, first, t)
         w = self._watched
         if w is None or np.hypot(*(first.centroid[:2] - w.centroid[:2])) > cfg.search_radius:
             self._watched = _Watched(t, first.centroid.copy())  # a new cluster sent first
@@ -792,6 +823,77 @@ class Fusion:
         self.previous = other.centroid.copy()
         self._watched = _Watched(t, other.centroid.copy())
         return [other] + [c for c in people if c is not first and c is not other]
+
+    def _motion_outside(self, outside: list, t: float) -> None:
+        """``fusion.confirm_moves``: what moves outside the common view. Each camera's readings
+        there (``outside``: the working-volume test's leftovers) are compared with its strided
+        depth of three groups before where they were outside it then too; ``self._changed`` holds the world points of those that
+        changed by more than the background tolerance, at the nearer of the two depths (what moved in
+        front, not the wall it uncovered) (``background_margin`` + ``background_k``
+        z^2: four depth steps and 4 cm), or None (:meth:`_unconfirmed` counts those away from
+        the cluster sent first)."""
+        cfg = self.config
+        changed = []
+        for _, tab, d, mask in outside:
+            if len(tab.recent) >= 3:
+                before, was_outside = tab.recent[-3]
+                if before.shape == d.shape:
+                    # outside then and now: a reading the person uncovered (inside the common
+                    # view before) is not something else moving
+                    ok = mask & was_outside
+                    tol = cfg.background_margin + cfg.background_k * d * d
+                    ok &= np.abs(d - before) > tol
+                    if ok.any():  # where the nearer of the two readings was: what moved
+                        near = np.minimum(d[ok], before[ok])
+                        changed.append(tab.rays_world[ok] * near[:, None] + tab.origin)
+            tab.recent.append((d, mask))
+            del tab.recent[:-3]
+        self._changed = np.concatenate(changed) if changed else None
+
+    def _count_moves(self, persons, moving, first, t) -> None:
+        """``fusion.confirm_moves``: every person-shaped cluster's groups with a moving share above
+        ``still_max``, counted from its first sight on (each matched to the nearest one counted
+        before within ``search_radius``; one unseen for ``still_gap_s`` is forgotten). Sets
+        ``self._first_moves`` (the count of the cluster sent first) and, when another one moves
+        (``moving_min``), ``self._moved_t``."""
+        cfg = self.config
+        kept = [e for e in self._moves if t - e[2] <= cfg.still_gap_s]
+        fresh = []
+        for c in sorted(persons, key=lambda c: -c.size):
+            xy = c.centroid[:2]
+            dist = [float(np.hypot(*(e[0] - xy))) for e in kept]
+            if dist and min(dist) <= cfg.search_radius:
+                e = kept.pop(int(np.argmin(dist)))
+            else:
+                e = [xy.copy(), 0, t]
+            e[0], e[2] = xy.copy(), t
+            e[1] += moving[c.label] > cfg.still_max
+            fresh.append(e)
+            if c is first:
+                self._first_moves = e[1]
+            elif moving[c.label] >= cfg.moving_min:
+                self._moved_t = t  # another person-shaped cluster moves
+        self._moves = fresh + kept
+
+    def _unconfirmed(self, first, t: float) -> bool:
+        """``fusion.confirm_moves``: the cluster sent first (``first``) has moved in fewer than
+        ``confirm_moves`` groups since it was first seen, while something else moved within
+        ``confirm_motion_s``: another person-shaped cluster (:meth:`_count_moves`), or at least
+        ``confirm_motion_px`` changed readings outside the common view farther than
+        ``search_radius`` (horizontally) from the first's box (its own parts out of a view move
+        with it)."""
+        cfg = self.config
+        if not cfg.confirm_moves or self.still is None:
+            return False
+        ch, self._changed = self._changed, None
+        if ch is not None and len(ch) >= cfg.confirm_motion_px:
+            lo, hi = first.lo[:2] - cfg.search_radius, first.hi[:2] + cfg.search_radius
+            away = np.any((ch[:, :2] < lo) | (ch[:, :2] > hi), axis=1)
+            if np.count_nonzero(away) >= cfg.confirm_motion_px:
+                self._moved_t = t
+        if self._moved_t is None:
+            return False
+        return self._first_moves < cfg.confirm_moves and t - self._moved_t <= cfg.confirm_motion_s
 
     def _fit_floor(self) -> None:
         """Refit the floor plane to the points near the current one (``fusion.floor_fit``): a

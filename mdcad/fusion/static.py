@@ -33,11 +33,16 @@ class StaticMap:
     """Online per-voxel record of what stays put (see the module's doc)."""
 
     def __init__(self, voxel: float = 0.05, after_s: float = 1.0, gap_s: float = 0.25, hold_s: float = 30.0,
-                 table_bits: int = 20):  # fmt: skip
-        if voxel <= 0 or after_s < 0 or gap_s < 0 or hold_s < 0:
+                 table_bits: int = 20, from_start_s: float | None = None):  # fmt: skip
+        if voxel <= 0 or after_s < 0 or gap_s < 0 or hold_s < 0 or (from_start_s is not None and from_start_s < 0):
             raise ValueError("static map: voxel must be positive and the times non-negative")
         self.voxel = float(voxel)
         self.after_s, self.gap_s, self.hold_s = float(after_s), float(gap_s), float(hold_s)
+        # with from_start_s, a voxel whose run began within that of the first update is steady
+        # at once: what was there from the start has not moved (a map that only began cannot
+        # have seen it for after_s yet)
+        self.from_start_s = from_start_s
+        self.start: float | None = None
         self.size = 1 << int(table_bits)
         self.first = np.full(self.size, np.nan)  # start of the current run of sightings
         self.last = np.full(self.size, -np.inf)  # the last sighting
@@ -56,11 +61,15 @@ class StaticMap:
         """Learn from the points ``(n, 3)`` outside the person's cloud, seen at time ``t`` (s)."""
         if len(outside) == 0:
             return
+        if self.start is None:
+            self.start = t
         c = self._cells(outside)  # repeated cells get the same values: no need to make them unique
         fresh = ~(t - self.last[c] <= self.gap_s)  # a new run (never seen, or a gap too long)
         self.first[c[fresh]] = t
         self.last[c] = t
         steady = t - self.first[c] >= self.after_s
+        if self.from_start_s is not None:
+            steady |= self.first[c] <= self.start + self.from_start_s
         self.static_until[c[steady]] = t + self.hold_s
 
     def mark(self, points: np.ndarray, t: float, grow: int = 0) -> None:
@@ -82,6 +91,7 @@ class StaticMap:
         return self.static_until[self._cells(points)] >= t
 
     def reset(self) -> None:
+        self.start = None
         self.first[:] = np.nan
         self.last[:] = -np.inf
         self.static_until[:] = -np.inf

@@ -479,7 +479,7 @@ class Pipeline:
         self.started_at: float | None = None
         self.stale = 0  # groups skipped because their t was not after the last tracked one
         self.unconfirmed = 0  # tracked poses sent as lost while the track was being confirmed
-        self.low_score = 0  # tracked poses sent as lost as too unsure (tracker.publish_score)
+        self.low_score = 0  # tracked poses sent as lost as too unsure (tracker.publish_score, fusion.confirm_moves)
         self.busy_lost = 0  # lost poses sent for groups that arrived during a long lost step
         self._last_t: float | None = None  # t of the last cloud handed to the tracker
         self._sent_t: float | None = None  # t of the last pose published

@@ -9,7 +9,7 @@ import numpy as np
 from mdcad.model.humanoid import bone_rotations, head_joint
 from mdcad.model.kinematics import JOINTS, MARKER_JOINTS, MARKERS
 
-__all__ = ["LOW_SCORE", "PoseEstimate", "wire_quaternions", "bones_message"]
+__all__ = ["LOW_SCORE", "STILL", "PoseEstimate", "wire_quaternions", "bones_message"]
 
 
 def _r(v, nd=4):
@@ -32,6 +32,9 @@ def wire_quaternions(qs) -> list:
 
 #: The ``reason`` of a pose tracked but reported lost by ``tracker.publish_score``.
 LOW_SCORE = "low score"
+#: The ``reason`` of a pose tracked on a cluster that has not moved while something else does
+#: (``fusion.confirm_moves``): reported lost, the track goes on.
+STILL = "still"
 
 
 @dataclass
@@ -50,8 +53,9 @@ class PoseEstimate:
 
     @property
     def unsure(self) -> bool:
-        """Tracked, but reported lost as too unsure to publish (``tracker.publish_score``)."""
-        return bool(self.lost) and self.extra.get("reason") == LOW_SCORE
+        """Tracked, but reported lost as too unsure to publish (``tracker.publish_score``, or
+        ``fusion.confirm_moves``: a cluster that has not moved while something else does)."""
+        return bool(self.lost) and self.extra.get("reason") in (LOW_SCORE, STILL)
 
     def markers(self) -> dict[str, list[float]]:
         idx = {n: i for i, n in enumerate(JOINTS)}

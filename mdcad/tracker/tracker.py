@@ -36,7 +36,7 @@ from mdcad.tracker.config import TrackerConfig
 from mdcad.tracker.filter import LIMBS, PartitionedFilter, make_likelihood
 from mdcad.tracker.freespace import FreeSpace
 from mdcad.tracker.init import Initialiser
-from mdcad.tracker.pose import LOW_SCORE, PoseEstimate
+from mdcad.tracker.pose import LOW_SCORE, STILL, PoseEstimate
 from mdcad.tracker.proposals.backwards import WalkingBackwards
 from mdcad.tracker.proposals.base import accept, keeps
 from mdcad.tracker.proposals.crossed_legs import CrossedLegs
@@ -269,7 +269,9 @@ class Tracker:
         if not lost:
             self._set_anchor(pts)
         self._unfinished = (frame, before, dt, explained)
-        pose = self._output(cloud, pts, lost=lost, score=explained)
+        # fusion.confirm_moves: the cluster sent first has not moved while something else does
+        still = bool(cloud.extra and cloud.extra.get("unconfirmed")) and pts is self._clouds[0][0]
+        pose = self._output(cloud, pts, lost=lost, score=explained, still=still)
         self._count_filter(t_start, lik_before)
         return pose
 
@@ -496,7 +498,7 @@ class Tracker:
                          "outside %.1f-%.1f m not counted)", len(self._heights.values), self.dims.height,
                          self._heights.rejected, *HEIGHT_RANGE)  # fmt: skip
 
-    def _output(self, cloud: PointCloud, pts, lost: bool, score: float) -> PoseEstimate:
+    def _output(self, cloud: PointCloud, pts, lost: bool, score: float, still: bool = False) -> PoseEstimate:
         if self.h is None:
             dof = np.full(22, np.nan)
             joints = np.full((14, 3), np.nan)
@@ -512,8 +514,11 @@ class Tracker:
             C = self.filter.costs(W=self.h.W) if score > 0.0 else None
             unseen = list(JOINT_PARTS) if C is None else unseen_joints(C, self.config.alpha, u.min_points,
                                                                        pts, joints)  # fmt: skip
-        # tracker.publish_score: tracked, but too little of the cloud explained to be published
+        # tracker.publish_score: tracked, but too little of the cloud explained to be published;
+        # fusion.confirm_moves: tracked on a cluster that has not moved while something else does
         unsure = not lost and self.h is not None and score < self.config.publish_score
-        return PoseEstimate(seq=cloud.seq, t=cloud.t, lost=bool(lost or self.h is None or unsure), dof=dof,
-                            joints=joints, score=score, points=len(pts), unseen=unseen,
-                            extra={"reason": LOW_SCORE} if unsure else {})  # fmt: skip
+        still = still and not lost and self.h is not None and not unsure
+        reason = {"reason": LOW_SCORE} if unsure else {"reason": STILL} if still else {}
+        return PoseEstimate(seq=cloud.seq, t=cloud.t, lost=bool(lost or self.h is None or unsure or still),
+                            dof=dof, joints=joints, score=score, points=len(pts), unseen=unseen,
+                            extra=reason)  # fmt: skip

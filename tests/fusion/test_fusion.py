@@ -725,9 +725,100 @@ def test_a_cluster_let_go_marks_the_voxels_round_it_with_still_grow():
     assert not grown.lookup(near, 10.5).any()  # held for hold_s only
 
 
+def _confirm_run(cams, cfg, people_at, first_xy, seconds=2.0):
+    """Fuse ``seconds`` at 10 Hz of the figures ``people_at(t)`` with the fusion started on the
+    one at ``first_xy``; per group, whether the cloud was sent ``unconfirmed`` and the y of its
+    mean (nan: empty)."""
+    fusion = Fusion(cams, cfg)
+    fusion.previous = np.array([*first_xy, 1.0])
+    flags, ys = [], []
+    for i in range(int(seconds * 10)):
+        t = i / 10
+        depths = {c.name: render(c, people=people_at(t), table=False)[0] for c in cams}
+        cloud = fusion.fuse(depths, t=t, seq=i)
+        flags.append(bool(cloud.extra.get("unconfirmed")))
+        ys.append(float(cloud.points[:, 1].mean()) if len(cloud.points) else float("nan"))
+    return fusion, np.array(flags), np.array(ys)
+
+
+def test_a_still_cluster_sent_first_is_unconfirmed_while_another_moves():
+    """fusion.confirm_moves: the figure standing still that the fusion started on has not moved
+    while another walks: its groups go out ``unconfirmed`` from the third group on (the still
+    watch reads moving shares from the start: what was there in its first 0.1 s,
+    ``still_from_start_s``, has not moved; at 10 Hz the walker's voxels are new from 0.2 s)
+    until the still release lets it go for the walker (1.0 s); the walker, sent first from
+    then on, moves in its first groups and is confirmed (the walker was counted from its first
+    sight, as a cluster not sent first). Off (``confirm_moves: 0``; on by default, 2), nothing
+    is flagged and the clouds are the same."""
+    cams = rig(2)
+    at = lambda t: [(0.0, -0.8), (-0.9 + 0.5 * t, 0.9)]  # noqa: E731
+    on, flags, ys = _confirm_run(cams, FusionConfig(confirm_moves=2), at, (0.0, -0.8))
+    assert on.released == 1
+    switch = int(np.argmax(np.abs(ys - 0.9) < 0.15))
+    assert 9 <= switch <= 13, ys
+    assert flags[2:switch].all() and not flags[:2].any(), flags
+    assert not flags[switch + 2:].any(), flags  # the walker moved in its first two groups
+    assert on.unconfirmed == int(flags.sum())
+    assert FusionConfig().confirm_moves == 2  # on by default
+    off, flags_off, ys_off = _confirm_run(cams, FusionConfig(confirm_moves=0), at, (0.0, -0.8))
+    assert not flags_off.any() and np.array_equal(np.isnan(ys), np.isnan(ys_off))
+    assert np.allclose(ys, ys_off, equal_nan=True)  # the still watch's reading from the start changes no cloud
+
+
+def test_nothing_is_unconfirmed_where_nothing_else_moves_or_the_one_sent_first_moves():
+    """A figure standing still alone (a frame shown again and again, a mannequin: motion cannot
+    tell) is never held back; a walker sent first beside a still figure is confirmed by its own
+    motion before anything else moves."""
+    cams = rig(2)
+    cfg = FusionConfig(confirm_moves=2)
+    _, alone, _ = _confirm_run(cams, cfg, lambda t: [(0.0, -0.8)], (0.0, -0.8))
+    assert not alone.any()
+    _, walker, ys = _confirm_run(cams, cfg, lambda t: [(0.0, -0.8), (-0.9 + 0.5 * t, 0.9)], (-0.9, 0.9))
+    assert not walker.any() and np.all(np.abs(ys - 0.9) < 0.15)
+
+
+def test_motion_outside_the_common_view_holds_a_still_cluster_back():
+    """Someone walking where only cam1 sees them (outside the common view, never a cluster
+    there) while the fusion sends a still figure: the changed readings outside the common view
+    (``confirm_motion_px``) are enough; with the walker standing still instead, nothing is
+    flagged; the still watch's groups at 10 Hz compare depths three groups apart."""
+    cams = rig(2)
+    cfg = FusionConfig(confirm_moves=2, view_follow_s=0.0)
+    walking = lambda t: [(0.0, -0.8), (1.9 + 0.1 * t, 0.9 + 0.5 * t)]  # noqa: E731
+    _, flags, ys = _confirm_run(cams, cfg, walking, (0.0, -0.8), seconds=1.0)
+    assert np.all(np.abs(ys + 0.8) < 0.15), ys  # the still figure is the cloud throughout
+    assert flags[3:].all() and not flags[:3].any(), flags
+    standing = lambda t: [(0.0, -0.8), (1.9, 0.9)]  # noqa: E731
+    _, flags, _ = _confirm_run(cams, cfg, standing, (0.0, -0.8), seconds=1.0)
+    assert not flags.any()
+
+
+def test_the_still_watch_reads_what_was_there_from_its_start_as_settled():
+    """StaticMap(from_start_s): a voxel whose run began within from_start_s of the first update
+    is steady at once; one first seen later only after after_s; reset() starts again."""
+    from mdcad.fusion.static import StaticMap
+
+    a, b = np.array([[1.025, 0.525, 1.025]]), np.array([[2.025, 0.525, 1.025]])
+    m = StaticMap(0.05, after_s=0.5, gap_s=1.0, hold_s=0.0, from_start_s=0.1)
+    m.update(a, 0.0)
+    assert m.lookup(a, 0.0).all()
+    m.update(np.r_[a, b], 0.2)
+    assert m.lookup(a, 0.2).all() and not m.lookup(b, 0.2).any()
+    m.update(np.r_[a, b], 0.75)
+    assert m.lookup(b, 0.75).all()
+    plain = StaticMap(0.05, after_s=0.5, gap_s=1.0, hold_s=0.0)
+    plain.update(a, 0.0)
+    assert not plain.lookup(a, 0.0).any()
+    m.reset()
+    m.update(b, 5.0)
+    assert m.start == 5.0 and m.lookup(b, 5.0).all()
+
+
 @pytest.mark.parametrize("key,value", [("still_release", "yes"), ("still_window_s", -1.0), ("still_max", 1.5),
                                        ("moving_min", -0.1), ("still_after_s", 0.0), ("still_settle_s", -0.1),
-                                       ("still_grow", -1), ("still_grow", 1.5)])
+                                       ("still_grow", -1), ("still_grow", 1.5), ("confirm_moves", -1),
+                                       ("confirm_moves", 1.5), ("confirm_motion_px", -5),
+                                       ("confirm_motion_s", 0.0), ("still_from_start_s", -0.1)])
 def test_still_release_config_is_checked(key, value):
     with pytest.raises(ValueError, match=f"fusion.{key}"):
         FusionConfig(**{key: value})

@@ -38,3 +38,31 @@ def test_a_pose_explained_enough_is_published():
 def test_config_check():
     with pytest.raises(ValueError, match="tracker.publish_score must be in"):
         cfg(publish_score=1.5)
+
+
+def test_a_pose_on_a_cluster_that_has_not_moved_is_reported_lost_while_marked_unconfirmed():
+    """fusion.confirm_moves: a cloud sent ``unconfirmed`` (its cluster has not moved while
+    something else does) gives a pose reported lost with reason "still", tracked as without
+    the mark; a low score keeps its own reason."""
+    from mdcad.fusion.cloud import PointCloud
+    from mdcad.tracker.pose import STILL
+
+    x = pose_a()
+
+    def marked(i):
+        c = cloud(x, i, i / 30)
+        return PointCloud(c.points, c.camera_ids, c.t, c.seq, c.cameras, extra={"unconfirmed": i < 2})
+
+    held = Tracker(cfg(), CAMS, subject=DIMS)
+    free = Tracker(cfg(), CAMS, subject=DIMS)
+    for i in range(4):
+        ph, pf = held.step(marked(i)), free.step(cloud(x, i, i / 30))
+        np.testing.assert_array_equal(ph.dof, pf.dof)  # only the report differs
+        assert not pf.lost
+        if i < 2:
+            assert ph.lost and ph.extra == {"reason": STILL} and ph.unsure, i
+            assert "markers" not in ph.to_message() and ph.to_message()["reason"] == STILL
+        else:
+            assert not ph.lost and ph.extra == {}, i
+    low = Tracker(cfg(publish_score=0.99), CAMS, subject=DIMS).step(marked(0))
+    assert low.lost and low.extra == {"reason": LOW_SCORE}
