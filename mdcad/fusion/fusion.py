@@ -211,12 +211,11 @@ class FusionConfig:
     still_settle_s: float = 0.2  # the groups are watched once the map has had still_after_s + this to settle
     still_grow: int = 1  # a cluster let go marks its voxels static and those this many voxels round them
     # a person moves: the cluster sent first is confirmed once it has moved (a moving share above
-    # still_max) in this many groups since it was taken; until then, while something else moves
-    # (a person-shaped cluster with moving_min, or at least confirm_motion_px strided pixels of a
-    # camera's readings outside the common view changed by more than the background tolerance
-    # within confirm_motion_s), the group carries extra["unconfirmed"] and the tracker reports its
-    # pose lost (reason "still"); a scene in which nothing moves (a frame shown again and again)
-    # is never held back (0 = off)
+    # still_max) in this many groups since it was first seen; until then, while something else
+    # moves (at least confirm_motion_px strided readings of the cameras, away from it, changed by
+    # more than the background tolerance within confirm_motion_s), the group carries
+    # extra["unconfirmed"] and the tracker reports its pose lost (reason "still"); a scene in
+    # which nothing else moves (a frame shown again and again) is never held back (0 = off)
     confirm_moves: int = 2
     confirm_motion_px: int = 50
     confirm_motion_s: float = 0.5
@@ -339,7 +338,7 @@ class _CamTable:
     skip_run: int = 0  # garbage frames in a row (0 after a good one)
     last_skip: str = ""
     points: int = 0  # points contributed to the last cloud
-    recent: list = field(default_factory=list)  # the last (strided depth, outside mask) (confirm_moves)
+    recent: list = field(default_factory=list)  # the last strided depths (confirm_moves)
 
 
 class Fusion:
@@ -387,7 +386,7 @@ class Fusion:
         self._moved_t: float | None = None  # the last group in which something else moved (confirm_moves)
         self._moves: list = []  # [centroid (2,), groups moved, last seen] per person-shaped cluster
         self._first_moves = 0  # ...of the cluster sent first in the last group
-        self._changed: np.ndarray | None = None  # this group's changed readings outside the common view
+        self._changed: np.ndarray | None = None  # this group's changed readings (confirm_moves)
         self.unconfirmed = 0  # groups sent with extra["unconfirmed"]
         self._still_start: float | None = None
         self.released = 0  # clusters let go as still (still_release)
@@ -614,7 +613,7 @@ class Fusion:
         if self._collect_floor:
             self._fit_floor()
         if cfg.confirm_moves and self.still is not None:
-            self._motion_outside(outside, t)
+            self._motion()
         if parts:
             points = np.concatenate(parts)
             cam_ids = np.concatenate(ids)
@@ -824,29 +823,27 @@ class Fusion:
         self._watched = _Watched(t, other.centroid.copy())
         return [other] + [c for c in people if c is not first and c is not other]
 
-    def _motion_outside(self, outside: list, t: float) -> None:
-        """``fusion.confirm_moves``: what moves outside the common view. Each camera's readings
-        there (``outside``: the working-volume test's leftovers) are compared with its strided
-        depth of three groups before where they were outside it then too; ``self._changed`` holds the world points of those that
-        changed by more than the background tolerance, at the nearer of the two depths (what moved in
-        front, not the wall it uncovered) (``background_margin`` + ``background_k``
-        z^2: four depth steps and 4 cm), or None (:meth:`_unconfirmed` counts those away from
-        the cluster sent first)."""
+    def _motion(self) -> None:
+        """``fusion.confirm_moves``: what moves in the cameras' views. Each camera's strided depth
+        of this group is compared with its depth of three groups before; ``self._changed`` holds
+        the world points of the readings valid in both that changed by more than the background
+        tolerance (``background_margin`` + ``background_k`` z^2: four depth steps and 4 cm), each
+        at the nearer of its two depths (what moved in front, not the wall it uncovered), or
+        None; :meth:`_unconfirmed` counts those away from the cluster sent first."""
         cfg = self.config
         changed = []
-        for _, tab, d, mask in outside:
+        for cam, d in self._depths.items():
+            tab = self._tables[cam]
             if len(tab.recent) >= 3:
-                before, was_outside = tab.recent[-3]
+                before = tab.recent[-3]
                 if before.shape == d.shape:
-                    # outside then and now: a reading the person uncovered (inside the common
-                    # view before) is not something else moving
-                    ok = mask & was_outside
-                    tol = cfg.background_margin + cfg.background_k * d * d
-                    ok &= np.abs(d - before) > tol
-                    if ok.any():  # where the nearer of the two readings was: what moved
+                    ok = (d > cfg.min_depth) & (d < cfg.max_depth)
+                    ok &= (before > cfg.min_depth) & (before < cfg.max_depth)
+                    ok &= np.abs(d - before) > cfg.background_margin + cfg.background_k * d * d
+                    if ok.any():
                         near = np.minimum(d[ok], before[ok])
                         changed.append(tab.rays_world[ok] * near[:, None] + tab.origin)
-            tab.recent.append((d, mask))
+            tab.recent.append(d)
             del tab.recent[:-3]
         self._changed = np.concatenate(changed) if changed else None
 
@@ -854,8 +851,7 @@ class Fusion:
         """``fusion.confirm_moves``: every person-shaped cluster's groups with a moving share above
         ``still_max``, counted from its first sight on (each matched to the nearest one counted
         before within ``search_radius``; one unseen for ``still_gap_s`` is forgotten). Sets
-        ``self._first_moves`` (the count of the cluster sent first) and, when another one moves
-        (``moving_min``), ``self._moved_t``."""
+        ``self._first_moves``, the count of the cluster sent first."""
         cfg = self.config
         kept = [e for e in self._moves if t - e[2] <= cfg.still_gap_s]
         fresh = []
@@ -871,17 +867,15 @@ class Fusion:
             fresh.append(e)
             if c is first:
                 self._first_moves = e[1]
-            elif moving[c.label] >= cfg.moving_min:
-                self._moved_t = t  # another person-shaped cluster moves
         self._moves = fresh + kept
 
     def _unconfirmed(self, first, t: float) -> bool:
         """``fusion.confirm_moves``: the cluster sent first (``first``) has moved in fewer than
         ``confirm_moves`` groups since it was first seen, while something else moved within
-        ``confirm_motion_s``: another person-shaped cluster (:meth:`_count_moves`), or at least
-        ``confirm_motion_px`` changed readings outside the common view farther than
-        ``search_radius`` (horizontally) from the first's box (its own parts out of a view move
-        with it)."""
+        ``confirm_motion_s``: at least ``confirm_motion_px`` changed readings (:meth:`_motion`)
+        farther than ``search_radius`` (horizontally) from the first's box (its own limbs move
+        with it, and uncover what is behind them). A cluster's moving share does not serve here:
+        a far wall's readings make fragments whose voxels are new while they come and go."""
         cfg = self.config
         if not cfg.confirm_moves or self.still is None:
             return False

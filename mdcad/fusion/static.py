@@ -34,7 +34,7 @@ class StaticMap:
 
     def __init__(self, voxel: float = 0.05, after_s: float = 1.0, gap_s: float = 0.25, hold_s: float = 30.0,
                  table_bits: int = 20, from_start_s: float | None = None):  # fmt: skip
-        if voxel <= 0 or after_s < 0 or gap_s < 0 or hold_s < 0 or (from_start_s is not None and from_start_s < 0):
+        if voxel <= 0 or min(after_s, gap_s, hold_s) < 0 or (from_start_s is not None and from_start_s < 0):
             raise ValueError("static map: voxel must be positive and the times non-negative")
         self.voxel = float(voxel)
         self.after_s, self.gap_s, self.hold_s = float(after_s), float(gap_s), float(hold_s)

@@ -743,9 +743,9 @@ def _confirm_run(cams, cfg, people_at, first_xy, seconds=2.0):
 
 def test_a_still_cluster_sent_first_is_unconfirmed_while_another_moves():
     """fusion.confirm_moves: the figure standing still that the fusion started on has not moved
-    while another walks: its groups go out ``unconfirmed`` from the third group on (the still
-    watch reads moving shares from the start: what was there in its first 0.1 s,
-    ``still_from_start_s``, has not moved; at 10 Hz the walker's voxels are new from 0.2 s)
+    while another walks: its groups go out ``unconfirmed`` from the fourth group on (the
+    cameras' depths compared are three groups apart; the still watch reads moving shares from
+    the start: what was there in its first 0.1 s, ``still_from_start_s``, has not moved)
     until the still release lets it go for the walker (1.0 s); the walker, sent first from
     then on, moves in its first groups and is confirmed (the walker was counted from its first
     sight, as a cluster not sent first). Off (``confirm_moves: 0``; on by default, 2), nothing
@@ -756,7 +756,7 @@ def test_a_still_cluster_sent_first_is_unconfirmed_while_another_moves():
     assert on.released == 1
     switch = int(np.argmax(np.abs(ys - 0.9) < 0.15))
     assert 9 <= switch <= 13, ys
-    assert flags[2:switch].all() and not flags[:2].any(), flags
+    assert flags[3:switch].all() and not flags[:3].any(), flags
     assert not flags[switch + 2:].any(), flags  # the walker moved in its first two groups
     assert on.unconfirmed == int(flags.sum())
     assert FusionConfig().confirm_moves == 2  # on by default
@@ -779,9 +779,9 @@ def test_nothing_is_unconfirmed_where_nothing_else_moves_or_the_one_sent_first_m
 
 def test_motion_outside_the_common_view_holds_a_still_cluster_back():
     """Someone walking where only cam1 sees them (outside the common view, never a cluster
-    there) while the fusion sends a still figure: the changed readings outside the common view
-    (``confirm_motion_px``) are enough; with the walker standing still instead, nothing is
-    flagged; the still watch's groups at 10 Hz compare depths three groups apart."""
+    there) while the fusion sends a still figure: their changed readings (``confirm_motion_px``,
+    depths three groups apart) are enough; with the walker standing still instead, nothing is
+    flagged."""
     cams = rig(2)
     cfg = FusionConfig(confirm_moves=2, view_follow_s=0.0)
     walking = lambda t: [(0.0, -0.8), (1.9 + 0.1 * t, 0.9 + 0.5 * t)]  # noqa: E731
