@@ -176,6 +176,11 @@ fusion:                    # depth -> one segmented person cloud in the world fr
   # still_after_s: 0.5     # a voxel occupied this long (gaps of at most still_gap_s) is settled
   # still_settle_s: 0.2    # the watch begins once the map has had still_after_s + this to settle
   # still_grow: 1          # a cluster let go marks its voxels static and those this many voxels round them
+  # confirm_moves: 2       # a pose on the cluster sent first is reported lost (reason: still) until it has moved
+  #                        # in this many groups, while something else moves (0 = off; docs/fusion.md)
+  # confirm_motion_px: 50  # something else moves: this many changed readings away from that cluster...
+  # confirm_motion_s: 0.5  # ...within this long
+  # still_from_start_s: 0.1 # the still watch reads the voxels seen in its first this long as settled
 
 tracker:                   # annealed partitioned particle filter (paper IV)
   # particles: 2000        # particles per partition (the paper used 2000)
