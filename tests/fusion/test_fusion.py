@@ -668,16 +668,11 @@ def _still_and_mover(cams, cfg, seconds=3.0, mover=True, first="still"):
     """Fuse ``seconds`` at 10 Hz of a figure standing still at (0, -0.8) and, with ``mover``, one
     walking along y = 0.9 at 0.5 m/s; ``first``: the figure the fusion starts on. Returns the fusion and, per group, the
     y of the cloud's mean (which figure was sent first; nan: an empty cloud)."""
-    fusion = Fusion(cams, cfg)
-    fusion.previous = np.array([0.0, -0.8, 1.0]) if first == "still" else np.array([-0.9, 0.9, 1.0])
-    ys = []
-    for i in range(int(seconds * 10)):
-        t = i / 10
-        people = [(0.0, -0.8)] + ([(-0.9 + 0.5 * t, 0.9)] if mover else [])
-        depths = {c.name: render(c, people=people, table=False)[0] for c in cams}
-        cloud = fusion.fuse(depths, t=t, seq=i)
-        ys.append(float(cloud.points[:, 1].mean()) if len(cloud.points) else float("nan"))
-    return fusion, np.array(ys)
+    def at(t):
+        return [(0.0, -0.8)] + ([(-0.9 + 0.5 * t, 0.9)] if mover else [])
+
+    fusion, _, ys = _confirm_run(cams, cfg, at, (0.0, -0.8) if first == "still" else (-0.9, 0.9), seconds)
+    return fusion, ys
 
 
 def test_a_still_cluster_sent_first_is_let_go_for_one_that_moves():
@@ -727,8 +722,8 @@ def test_a_cluster_let_go_marks_the_voxels_round_it_with_still_grow():
 
 def _confirm_run(cams, cfg, people_at, first_xy, seconds=2.0):
     """Fuse ``seconds`` at 10 Hz of the figures ``people_at(t)`` with the fusion started on the
-    one at ``first_xy``; per group, whether the cloud was sent ``unconfirmed`` and the y of its
-    mean (nan: empty)."""
+    one at ``first_xy``; returns the fusion and, per group, whether the cloud was sent
+    ``unconfirmed`` and the y of its mean (which figure was sent first; nan: an empty cloud)."""
     fusion = Fusion(cams, cfg)
     fusion.previous = np.array([*first_xy, 1.0])
     flags, ys = [], []
