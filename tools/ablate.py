@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
 """Each named mechanism of the tracker and the fusion switched off on its own, on an mdeval part:
-the table of `docs/tracking.md`, "With and without, test part, at the present defaults".
+the table of `docs/tracking.md`, "With and without, test part, at the defaults before the
+confirmation by motion" (a run now measures the present defaults).
 
     python3 tools/ablate.py --out work/ablate                      # the test part, 2 cameras, given
     python3 tools/ablate.py --out work/ablate --only support feet  # some of them

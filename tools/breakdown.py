@@ -25,7 +25,10 @@ the means differ from its by a few millimetres), classed by what the rig saw
 * **sides**: the mean over the samples with a pose if each pair of markers (the wrists, the
   ankles) were scored the nearer way round, its own side or the other's: how much of the error
   is left and right taken for each other (a body turned round, legs crossed) rather than
-  markers in the wrong place.
+  markers in the wrong place;
+* **time since the start**: the samples by their time since the first ground-truth sample of
+  their run (``SINCE_START`` bins): samples, lost, the mean of those with a pose and their share
+  of the sum of the errors (the start of a clip, before a person is told from a shelf).
 
 The camera positions are the true ones (``simulation.yaml``). It reads only what mdeval and
 ``mdcad track`` wrote; it changes nothing. Exit codes: 0, 2 (bad input, one line naming it).
@@ -55,6 +58,7 @@ from mdeval.writer import read_groundtruth  # noqa: E402
 MARKERS = ("RW", "LW", "RA", "LA")
 GROSS_M = 0.5
 RANGES = (0.0, 2.5, 3.0, 3.5, 4.0, 5.0, 9.0)
+SINCE_START = (0.0, 0.5, 1.0, 2.0, 4.0, float("inf"))  # s
 DRESSED = {"skirt", "coat"}
 BARE = {"none", "loose-trousers"}
 LEAN_BACK = math.radians(20.0)
@@ -86,6 +90,7 @@ def breakdown(out: Path, config: str = "c2_given") -> dict:
     ranges: dict[tuple[str, str, int], list[float]] = {}
     heading = {"right": [], "turned": []}
     sides = []  # each posed sample's error with each marker pair scored the nearer way round
+    since: dict[int, list[float]] = {}  # per SINCE_START bin: each sample's error (nan: lost)
     used = 0
     for run in runs:
         world = _world_of(run, out / "worlds")
@@ -117,6 +122,8 @@ def breakdown(out: Path, config: str = "c2_given") -> dict:
                                  for a in ([0, 1], [2, 3])) / 4.0)  # fmt: skip
                 off = float(np.hypot(*(m.mean(axis=0)[:2] - mk[i].mean(axis=0)[:2])))
                 errors.setdefault((CLASSES[cls[i]], "gross" if off > GROSS_M else "near"), []).append(e)
+            b_t = int(np.searchsorted(SINCE_START, t - t_gt[0], side="right") - 1)
+            since.setdefault(min(b_t, len(SINCE_START) - 2), []).append(e if e is not None else np.nan)
             whole = [c for k, c in enumerate(cams) if seen[i, k].all()]
             if whole:
                 centre = mk[i].mean(axis=0)
@@ -152,8 +159,16 @@ def breakdown(out: Path, config: str = "c2_given") -> dict:
         a = np.asarray(v, dtype=bool).reshape(-1, 2)
         out_heading[k] = {"samples": len(a), "lean_back_pct": 100.0 * float(a[:, 0].mean()) if len(a) else None,
                           "shoulder_back_pct": 100.0 * float(a[:, 1].mean()) if len(a) else None}
+    out_since = []
+    for b_t, v in sorted(since.items()):
+        a = np.asarray(v)
+        posed = a[~np.isnan(a)]
+        out_since.append({"since_s": [SINCE_START[b_t], SINCE_START[b_t + 1]], "samples": len(a),
+                          "lost_pct": 100.0 * float(np.isnan(a).mean()),
+                          "mean": float(posed.mean()) if len(posed) else None,
+                          "error_share_pct": 100.0 * float(posed.sum()) / esum if esum else None})
     n = sum(h["samples"] for h in out_heading.values())
-    return {"config": config, "runs": used, "posed_samples": total, "mean": esum / total if total else None,
+    return {"since_start": out_since, "config": config, "runs": used, "posed_samples": total, "mean": esum / total if total else None,
             "errors": out_errors, "ranges": out_ranges, "heading": out_heading,
             "sides_swapped_mean": float(np.mean(sides)) if sides else None,
             "turned_pct": 100.0 * out_heading["turned"]["samples"] / n if n else None}
@@ -174,6 +189,13 @@ def markdown(b: dict) -> str:
         med = "-" if r["median"] is None else f"{r['median']:.3f}"
         lines.append(f"| {r['clothing']} | {r['whole_in']} camera | {r['range_m'][0]:g}-{r['range_m'][1]:g} | "
                      f"{r['samples']} | {r['lost_pct']:.1f} | {med} | {r['lt_0.10']:.1f} |")  # fmt: skip
+    lines += ["", "| since the start [s] | samples | lost [%] | mean [m] | share of the error sum [%] |",
+              "| --- | --- | --- | --- | --- |"]  # fmt: skip
+    for r in b.get("since_start", ()):
+        lo, hi = r["since_s"]
+        mean = "-" if r["mean"] is None else f"{r['mean']:.3f}"
+        share = "-" if r["error_share_pct"] is None else f"{r['error_share_pct']:.1f}"
+        lines.append(f"| {lo:g}-{hi:g} | {r['samples']} | {r['lost_pct']:.1f} | {mean} | {share} |")
     h = b["heading"]
     lines += ["", f"seen whole by every camera, with a pose: {h['right']['samples'] + h['turned']['samples']} "
               f"samples, turned round {b['turned_pct']:.1f} %" if b["turned_pct"] is not None else ""]

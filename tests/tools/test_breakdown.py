@@ -125,3 +125,34 @@ def test_sides_swapped_scores_each_marker_pair_the_nearer_way_round(run_dir):
     assert b["mean"] == pytest.approx((near + 0.5 * 2 / 4 + 2.0) / 3, abs=1e-5)
     assert b["sides_swapped_mean"] == pytest.approx((near + 0.0 + 2.0) / 3, abs=1e-5)
     assert "with each marker pair scored the nearer way round" in breakdown.markdown(b)
+
+
+def test_samples_are_pooled_by_their_time_since_the_start(tmp_path):
+    """One sample in each bin of ``SINCE_START`` (0, 0.6, 1.5, 3 and 5 s): a pose 2 m off in the
+    first half second, one lost at 0.6 s, the rest exact but one 0.087 m off at 3 s; the shares
+    of the error sum are each bin's sum over the whole sum."""
+    w = tmp_path / "worlds" / "walk_w1_6s"
+    w.mkdir(parents=True)
+    (w / "simulation.yaml").write_text(yaml.safe_dump({"clothing": "none", "cameras_true": [
+        _camera("k0", (0.0, -3.0, 0.0)), _camera("k1", (0.0, 3.0, 0.0))]}))  # fmt: skip
+    times = [0.0, 0.6, 1.5, 3.0, 5.0]
+    head = "t," + ",".join(f"{m}_{a}" for m in breakdown.MARKERS for a in "xyz")
+    rows = [f"{t:.6f}," + ",".join(f"{v:.5f}" for v in BODY.reshape(-1)) for t in times]
+    (w / "groundtruth.csv").write_text("\n".join([head] + rows) + "\n")
+    r = tmp_path / "runs" / "walk_w1_t1_6s__c2_given"
+    r.mkdir(parents=True)
+    poses = [_pose(0.0, BODY + [2.0, 0.0, 0.0]), _pose(0.6, BODY, lost=True), _pose(1.5, BODY),
+             _pose(3.0, BODY + 0.05), _pose(5.0, BODY)]
+    (r / "poses.jsonl").write_text("\n".join(json.dumps(p) for p in poses) + "\n")
+    b = breakdown.breakdown(tmp_path)
+    rows = {tuple(x["since_s"]): x for x in b["since_start"]}
+    assert list(rows) == list(zip(breakdown.SINCE_START[:-1], breakdown.SINCE_START[1:]))
+    near = math.sqrt(3) * 0.05
+    assert rows[(0.0, 0.5)]["mean"] == pytest.approx(2.0)
+    assert rows[(0.0, 0.5)]["error_share_pct"] == pytest.approx(100 * 2.0 / (2.0 + near), abs=1e-3)
+    assert rows[(0.5, 1.0)]["lost_pct"] == 100.0 and rows[(0.5, 1.0)]["mean"] is None
+    assert rows[(2.0, 4.0)]["mean"] == pytest.approx(near, abs=1e-5)
+    assert rows[(4.0, float("inf"))]["mean"] == pytest.approx(0.0, abs=1e-5)
+    assert all(x["samples"] == 1 for x in rows.values())
+    md = breakdown.markdown(b)
+    assert "| 0-0.5 | 1 | 0.0 | 2.000 |" in md and "| 0.5-1 | 1 | 100.0 | - | 0.0 |" in md
