@@ -342,6 +342,36 @@ def limb_transforms(name: str, R_t: np.ndarray, root: np.ndarray, angles: np.nda
     return T, end
 
 
+def limb_end_height(name: str, R_t: np.ndarray, root: np.ndarray, angles: np.ndarray,
+                    dims: BodyDimensions) -> np.ndarray:
+    """``(m,)`` the height (world z) of a limb's end joint, the same as
+    ``limb_transforms(name, R_t, root, angles, dims)[1][:, 2]`` to rounding, from the third row
+    of its rotation chain alone (written out): the support prior needs only the ankles' heights
+    of every leg particle, and the full chain's 3 x 3 products cost most of its time.
+
+    ``R_t``: ``(3, 3)`` torso rotation, or ``(m, 3, 3)``; ``root``: ``(3,)`` or ``(m, 3)``;
+    ``angles``: ``(m, 4)``.
+    """
+    a = np.atleast_2d(np.asarray(angles, dtype=np.float64))
+    side = LIMB_SIDE[name]
+    R_t = np.asarray(R_t, dtype=np.float64)
+    r0, r1, r2 = (R_t[..., 2, 0], R_t[..., 2, 1], R_t[..., 2, 2])  # the third row, (m,) or scalars
+    cf, sf = np.cos(a[:, 0]), np.sin(a[:, 0])
+    ca, sa = np.cos(side * a[:, 1]), np.sin(side * a[:, 1])
+    ct, st = np.cos(side * a[:, 2]), np.sin(side * a[:, 2])
+    # row 2 of R_t Ry(-flex) Rx(side abd) R0 Rz(side twist) (see _limb), one factor at a time
+    u0, u1, u2 = r0 * cf + r2 * sf, r1, r2 * cf - r0 * sf  # . Ry(-flex)
+    v0, v1, v2 = u0, u1 * ca + u2 * sa, u2 * ca - u1 * sa  # . Rx(side abd)
+    w0, w1, w2 = v0, -v1, -v2  # . R0
+    up_x, up_z = w0 * ct + w1 * st, w2  # . Rz(side twist): entries 0 and 2 of the row
+    knee = a[:, 3] if name.endswith("arm") else -a[:, 3]
+    lo_z = up_x * np.sin(knee) + up_z * np.cos(knee)  # row 2 of R_up Ry(knee), column 2
+    arm = name.endswith("arm")
+    l_up, l_lo = (dims.upper_arm, dims.lower_arm) if arm else (dims.upper_leg, dims.lower_leg)
+    root_z = np.asarray(root, dtype=np.float64)[..., 2]
+    return root_z + up_z * l_up + lo_z * l_lo
+
+
 def rigid_inverse(T: np.ndarray) -> np.ndarray:
     """Inverse of rigid transforms ``(..., 4, 4)``."""
     out = np.zeros_like(T)

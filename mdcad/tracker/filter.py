@@ -32,6 +32,7 @@ from mdcad.model.kinematics import (
     UPPER,
     constrain_arms,
     forward_kinematics,
+    limb_end_height,
     limb_root,
     limb_transforms,
     limb_world_to_part,
@@ -326,7 +327,7 @@ class PartitionedFilter:
         the part of the lower of its ankle's height ``z`` and ``other`` (the other ankle's, or
         inf) above ``top``: each ``softness`` of excess as if all ``n`` were unexplained."""
         cfg = self.config
-        z = limb_transforms(name, R_t, root, angles, self.dims)[1][:, 2]
+        z = limb_end_height(name, R_t, root, angles, self.dims)
         excess = np.maximum(np.minimum(z, other) - top, 0.0) / cfg.support.softness
         return n * cfg.alpha**2 / (2.0 * cfg.sigma**2) * excess * excess
 

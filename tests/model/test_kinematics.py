@@ -145,6 +145,29 @@ def test_partial_limb_kinematics_agree_with_full_fk():
         np.testing.assert_allclose(end, fk.joint(end_joint), atol=1e-12)
 
 
+def test_limb_end_height_is_the_full_chains_height():
+    """The support prior's shortcut: the end joint's height from the rotation chain's third row
+    alone equals the full chain's to rounding, for one torso rotation shared by all particles and
+    for one per particle, every limb, angles over and beyond the joint limits."""
+    from mdcad.model.kinematics import PARTITIONS, limb_end_height, limb_root, limb_transforms, torso_frame
+
+    rng = np.random.default_rng(9)
+    dims = BodyDimensions.standard(1.7)
+    x = random_poses(rng, 400)
+    x[:200, 6:] += rng.uniform(-3.0, 3.0, (200, 16))  # beyond the limits: the formula is not theirs
+    R_t, pelvis = torso_frame(x[:, :6])
+    for name in ("rarm", "larm", "rleg", "lleg"):
+        a = x[:, list(PARTITIONS[name])]
+        root = limb_root(name, R_t, pelvis, dims)
+        np.testing.assert_allclose(limb_end_height(name, R_t, root, a, dims),
+                                   limb_transforms(name, R_t, root, a, dims)[1][:, 2], rtol=0, atol=1e-12)
+        shared = limb_end_height(name, R_t[0], root[0], a, dims)  # one torso for every particle
+        np.testing.assert_allclose(shared, limb_transforms(name, R_t[0], root[0], a, dims)[1][:, 2],
+                                   rtol=0, atol=1e-12)
+        # and not a constant: the heights spread over the limb's reach
+        assert np.ptp(shared) > 0.5 * (dims.upper_leg if name.endswith("leg") else dims.upper_arm)
+
+
 def test_limb_world_to_part_is_the_inverse_of_limb_transforms():
     from mdcad.model.kinematics import limb_transforms, limb_world_to_part, rigid_inverse, torso_frame
 
