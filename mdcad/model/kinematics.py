@@ -353,7 +353,7 @@ def limb_end_height(name: str, R_t: np.ndarray, root: np.ndarray, angles: np.nda
     ``angles``: ``(m, 4)``.
     """
     a = np.atleast_2d(np.asarray(angles, dtype=np.float64))
-    side = LIMB_SIDE[name]
+    side, arm = LIMB_SIDE[name], name.endswith("arm")
     R_t = np.asarray(R_t, dtype=np.float64)
     r0, r1, r2 = (R_t[..., 2, 0], R_t[..., 2, 1], R_t[..., 2, 2])  # the third row, (m,) or scalars
     cf, sf = np.cos(a[:, 0]), np.sin(a[:, 0])
@@ -364,9 +364,8 @@ def limb_end_height(name: str, R_t: np.ndarray, root: np.ndarray, angles: np.nda
     v0, v1, v2 = u0, u1 * ca + u2 * sa, u2 * ca - u1 * sa  # . Rx(side abd)
     w0, w1, w2 = v0, -v1, -v2  # . R0
     up_x, up_z = w0 * ct + w1 * st, w2  # . Rz(side twist): entries 0 and 2 of the row
-    knee = a[:, 3] if name.endswith("arm") else -a[:, 3]
+    knee = a[:, 3] if arm else -a[:, 3]
     lo_z = up_x * np.sin(knee) + up_z * np.cos(knee)  # row 2 of R_up Ry(knee), column 2
-    arm = name.endswith("arm")
     l_up, l_lo = (dims.upper_arm, dims.lower_arm) if arm else (dims.upper_leg, dims.lower_leg)
     root_z = np.asarray(root, dtype=np.float64)[..., 2]
     return root_z + up_z * l_up + lo_z * l_lo
