@@ -168,8 +168,8 @@ def breakdown(out: Path, config: str = "c2_given") -> dict:
                           "mean": float(posed.mean()) if len(posed) else None,
                           "error_share_pct": 100.0 * float(posed.sum()) / esum if esum else None})
     n = sum(h["samples"] for h in out_heading.values())
-    return {"since_start": out_since, "config": config, "runs": used, "posed_samples": total, "mean": esum / total if total else None,
-            "errors": out_errors, "ranges": out_ranges, "heading": out_heading,
+    return {"config": config, "runs": used, "posed_samples": total, "mean": esum / total if total else None,
+            "errors": out_errors, "ranges": out_ranges, "since_start": out_since, "heading": out_heading,
             "sides_swapped_mean": float(np.mean(sides)) if sides else None,
             "turned_pct": 100.0 * out_heading["turned"]["samples"] / n if n else None}
 

@@ -612,7 +612,7 @@ class Fusion:
             pixs.append(pix)
         if self._collect_floor:
             self._fit_floor()
-        if cfg.confirm_moves and self.still is not None:
+        if self._confirming:
             self._motion()
         if parts:
             points = np.concatenate(parts)
@@ -795,7 +795,7 @@ class Fusion:
         moving = {c.label: float(unsettled[c.label] / size[c.label]) for c in persons}
 
         first = people[0]
-        if cfg.confirm_moves:
+        if self._confirming:
             self._count_moves(persons, moving, first, t)
         w = self._watched
         if w is None or np.hypot(*(first.centroid[:2] - w.centroid[:2])) > cfg.search_radius:
@@ -822,6 +822,11 @@ class Fusion:
         self.previous = other.centroid.copy()
         self._watched = _Watched(t, other.centroid.copy())
         return [other] + [c for c in people if c is not first and c is not other]
+
+    @property
+    def _confirming(self) -> bool:
+        """``fusion.confirm_moves`` is on and has the still watch it reads (``still_release``)."""
+        return bool(self.config.confirm_moves) and self.still is not None
 
     def _motion(self) -> None:
         """``fusion.confirm_moves``: what moves in the cameras' views. Each camera's strided depth
@@ -877,7 +882,7 @@ class Fusion:
         with it, and uncover what is behind them). A cluster's moving share does not serve here:
         a far wall's readings make fragments whose voxels are new while they come and go."""
         cfg = self.config
-        if not cfg.confirm_moves or self.still is None:
+        if not self._confirming:
             return False
         ch, self._changed = self._changed, None
         if ch is not None and len(ch) >= cfg.confirm_motion_px:
